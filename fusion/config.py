@@ -1,0 +1,99 @@
+"""Configuration of `fusion.Estimator`: the backend and every noise and gating parameter."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Mapping
+
+import numpy as np
+
+__all__ = ["Backend", "LatePolicy", "EstimatorConfig"]
+
+
+class Backend(str, Enum):
+    """Which engine fuses the measurements."""
+
+    EKF = "ekf"  # filterpy ExtendedKalmanFilter with stochastic cloning
+    ISAM2 = "isam2"  # gtsam.ISAM2 over the whole history
+    FIXED_LAG = "fixed_lag"  # gtsam.IncrementalFixedLagSmoother
+
+
+class LatePolicy(str, Enum):
+    """What happens to a measurement whose stamp is older than the history window."""
+
+    RAISE = "raise"  # ValueError naming the source and the stamp
+    REJECT = "reject"  # not fused; counted in health() as rejected and late
+
+
+def _parse_enum(enum_type, value, name: str):
+    if isinstance(value, enum_type):
+        return value
+    try:
+        return enum_type(value)
+    except ValueError:
+        choices = ", ".join(repr(m.value) for m in enum_type)
+        raise ValueError(f"EstimatorConfig: unknown {name} {value!r}; choose one of {choices}") from None
+
+
+@dataclass
+class EstimatorConfig:
+    """Parameters of the estimator. Units: metres, radians, seconds.
+
+    Motion between two measurement stamps is a random walk (`motion_sigma_xy` m/sqrt(s),
+    `motion_sigma_yaw` rad/sqrt(s)) unless odometry says more: the defaults are deliberately
+    uninformative, so that the pose between stamps comes from the measurements, not the model.
+    """
+
+    backend: Backend | str = Backend.EKF
+    history_window: float = 10.0  # s: late measurements up to this age are fused exactly
+    late_policy: LatePolicy | str = LatePolicy.REJECT
+    gate_quantile: float | None = 0.9999  # chi-square quantile of the Mahalanobis gate; None = off
+    gate_quantiles: Mapping[str, float | None] = field(default_factory=dict)  # per-source override
+    prior_sigma: tuple[float, float, float] = (1e-3, 1e-3, 1e-3)  # reset pose sigma when cov=None
+    motion_sigma_xy: float = 2.0  # m/sqrt(s)
+    motion_sigma_yaw: float = 2.0  # rad/sqrt(s)
+    gyro_noise_density: float = 0.005  # rad/s/sqrt(Hz): white noise of the integrated rate
+    gyro_bias_sigma: float = 0.02  # rad/s: initial gyro bias uncertainty
+    gyro_bias_walk: float = 1e-4  # rad/s/sqrt(s): bias random walk
+    wheel_distance_slip: float = 0.05  # sigma of arc length per metre travelled
+    wheel_yaw_slip: float = 0.05  # rad of heading error per metre travelled
+    wheel_yaw_scale: float = 0.05  # sigma of heading change per radian turned
+    wheel_lateral_sigma: float = 0.01  # m of side slip per metre travelled (plus floor)
+    wheel_sigma_floor: float = 1e-3  # m or rad, so that a standing robot is not infinitely sure
+    fixed_lag: float | None = None  # s; None = twice the history window
+    smoother_iterations: int = 2  # extra relinearisation steps of the gtsam smoothers per query
+    node_tolerance: float = 1e-6  # s: stamps closer than this are the same node
+
+    def __post_init__(self) -> None:
+        self.backend = _parse_enum(Backend, self.backend, "backend")
+        self.late_policy = _parse_enum(LatePolicy, self.late_policy, "late_policy")
+        positive = ["history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
+                    "gyro_bias_sigma", "node_tolerance", "wheel_sigma_floor"]
+        non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
+                        "wheel_lateral_sigma"]
+        for name in positive + non_negative:
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ValueError(f"EstimatorConfig: {name} must be a finite number, got {v!r}")
+            if v < 0 or (v == 0 and name in positive):
+                raise ValueError(f"EstimatorConfig: {name} must be {'> 0' if name in positive else '>= 0'}, got {v!r}")
+        if len(self.prior_sigma) != 3 or not all(np.isfinite(s) and s > 0 for s in self.prior_sigma):
+            raise ValueError(f"EstimatorConfig: prior_sigma must be three positive numbers, got {self.prior_sigma!r}")
+        for name, q in [("gate_quantile", self.gate_quantile), *self.gate_quantiles.items()]:
+            if q is not None and not (0.0 < q < 1.0):
+                raise ValueError(f"EstimatorConfig: gate quantile for {name!r} must be in (0, 1) or None, got {q!r}")
+        if not isinstance(self.smoother_iterations, int) or self.smoother_iterations < 0:
+            raise ValueError(f"EstimatorConfig: smoother_iterations must be an int >= 0, got {self.smoother_iterations!r}")
+        if self.fixed_lag is not None and not (np.isfinite(self.fixed_lag) and self.fixed_lag >= self.history_window):
+            raise ValueError("EstimatorConfig: fixed_lag must be >= history_window (late measurements must find "
+                             f"their poses still in the smoother), got {self.fixed_lag!r}")
+
+    @property
+    def smoother_lag(self) -> float:
+        """Lag of the fixed-lag smoother in seconds."""
+        return self.fixed_lag if self.fixed_lag is not None else 2.0 * self.history_window
+
+    def gate_for(self, source: str) -> float | None:
+        """Chi-square quantile of the gate for `source` (None: never gated)."""
+        return self.gate_quantiles.get(source, self.gate_quantile)

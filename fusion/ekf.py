@@ -1,0 +1,225 @@
+"""The EKF engine: filterpy's ExtendedKalmanFilter over the current pose, the gyro bias and
+stochastic clones of past poses.
+
+State vector: [x, y, yaw, b, (x, y, yaw) of each clone]. World frame, additive errors. A relative
+increment z = inverse(T_t0) T_t1 is an update that involves the clone taken at t0 and the pose at
+t1 (stochastic cloning), so one interval can be measured by any number of sources. Between stamps
+the pose follows a zero-mean random walk; the first increment of an interval carries the motion.
+
+Every update is gated: the innovation y, its covariance S = H P H^T + R and the normalised
+innovation squared NIS = y^T S^-1 y are computed first and the update is skipped when NIS exceeds
+the gate. filterpy does not wrap angles: residuals and the state's yaws are wrapped here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from . import se2
+
+__all__ = ["EkfEngine", "Innovation"]
+
+POSE = slice(0, 3)
+BIAS = 3
+BASE_DIM = 4
+
+
+class Innovation:
+    """The innovation of one measurement, kept for inspection: y, S, NIS and the decision."""
+
+    __slots__ = ("y", "S", "nis", "accepted")
+
+    def __init__(self, y: np.ndarray, S: np.ndarray, nis: float, accepted: bool) -> None:
+        self.y, self.S, self.nis, self.accepted = y, S, nis, accepted
+
+
+class EkfEngine:
+    """Pose + gyro bias + clones, on filterpy."""
+
+    def __init__(self) -> None:
+        self.kf = ExtendedKalmanFilter(dim_x=BASE_DIM, dim_z=1)
+        self.clones: list[float] = []  # stamps of the cloned poses, in state order
+        self._eye: dict[int, np.ndarray] = {}
+        self._q: dict[int, np.ndarray] = {}  # process-noise buffers by state size (diagonal only)
+        self.last: Innovation | None = None
+
+    # -- state management -------------------------------------------------------------------
+    def reset(self, pose: np.ndarray, cov: np.ndarray, bias_var: float) -> None:
+        x = np.zeros(BASE_DIM)
+        x[POSE] = pose
+        P = np.zeros((BASE_DIM, BASE_DIM))
+        P[POSE, POSE] = cov
+        P[BIAS, BIAS] = bias_var
+        self.clones = []
+        self._set(x, P)
+
+    def _set(self, x: np.ndarray, P: np.ndarray) -> None:
+        n = x.shape[0]
+        kf = self.kf
+        if n not in self._eye:
+            self._eye[n] = np.eye(n)
+        kf.dim_x = n
+        kf.x, kf.P = x, P
+        kf._I = self._eye[n]
+        kf.F = self._eye[n]
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
+        return self.kf.x.copy(), self.kf.P.copy(), tuple(self.clones)
+
+    def restore(self, snap: tuple[np.ndarray, np.ndarray, tuple[float, ...]]) -> None:
+        x, P, clones = snap
+        self.clones = list(clones)
+        self._set(x.copy(), P.copy())
+
+    @property
+    def dim(self) -> int:
+        return self.kf.x.shape[0]
+
+    @property
+    def pose(self) -> np.ndarray:
+        return self.kf.x[POSE].copy()
+
+    @property
+    def pose_cov(self) -> np.ndarray:
+        return self.kf.P[POSE, POSE].copy()
+
+    @property
+    def bias(self) -> tuple[float, float]:
+        return float(self.kf.x[BIAS]), float(self.kf.P[BIAS, BIAS])
+
+    def clone_index(self, stamp: float) -> int | None:
+        """State index of the clone taken at `stamp` (exact stamp of a node)."""
+        for k, s in enumerate(self.clones):
+            if s == stamp:
+                return BASE_DIM + 3 * k
+        return None
+
+    # -- prediction -------------------------------------------------------------------------
+    def begin_interval(self, t_prev: float, t_next: float, keep: set[float],
+                       q_xy: float, q_yaw: float, q_bias: float) -> None:
+        """Move from node t_prev to node t_next.
+
+        Keeps the clones whose stamps are in `keep`, clones the current pose (at t_prev), then
+        predicts with the random walk: P += Q with Q = diag(q_xy, q_xy, q_yaw, q_bias) * dt
+        (variance rates), F = I.
+        """
+        x, P = self.kf.x, self.kf.P
+        if len(self.clones) == 1 and self.clones[0] not in keep:
+            # The usual step: the previous clone is done with; overwrite it in place.
+            x[4:7] = x[POSE]
+            P[4:7, :] = P[POSE, :]
+            P[:, 4:7] = P[:, POSE]
+            self.clones = [t_prev]
+        else:
+            idx = list(range(BASE_DIM))
+            clones = []
+            for k, s in enumerate(self.clones):
+                if s in keep and s != t_prev:
+                    idx.extend(range(BASE_DIM + 3 * k, BASE_DIM + 3 * k + 3))
+                    clones.append(s)
+            if len(idx) != x.shape[0]:
+                x, P = x[idx], P[np.ix_(idx, idx)]
+            # The clone of the pose at t_prev: an exact copy, fully correlated with it.
+            n = x.shape[0]
+            x2 = np.empty(n + 3)
+            x2[:n] = x
+            x2[n:] = x[POSE]
+            P2 = np.empty((n + 3, n + 3))
+            P2[:n, :n] = P
+            P2[:n, n:] = P[:, POSE]
+            P2[n:, :n] = P[POSE, :]
+            P2[n:, n:] = P[POSE, POSE]
+            self.clones = clones + [t_prev]
+            self._set(x2, P2)
+        n = self.dim
+        dt = t_next - t_prev
+        Q = self._q.get(n)
+        if Q is None:
+            Q = self._q[n] = np.zeros((n, n))
+        Q[0, 0] = Q[1, 1] = q_xy * dt
+        Q[2, 2] = q_yaw * dt
+        Q[BIAS, BIAS] = q_bias * dt
+        self.kf.Q = Q
+        self.kf.predict()
+
+    # -- updates ----------------------------------------------------------------------------
+    def _update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, threshold: float | None) -> Innovation:
+        """Gate, then the EKF update on filterpy's state (Joseph form, as filterpy's own update).
+
+        The innovation y = z - h(x) is given linearised by the caller; S = H P H^T + R,
+        NIS = y^T S^-1 y. filterpy's update would recompute S for the same y; here it is
+        computed once and left on the filter (kf.y, kf.S, kf.SI, kf.K) for inspection.
+        """
+        kf = self.kf
+        P = kf.P
+        PHT = P @ H.T
+        S = H @ PHT + R
+        SI = np.linalg.inv(S)
+        nis = float(y @ SI @ y)
+        accepted = threshold is None or nis <= threshold
+        if accepted:
+            K = PHT @ SI
+            x = kf.x + K @ y
+            I_KH = kf._I - K @ H
+            kf.P = I_KH @ P @ I_KH.T + K @ R @ K.T
+            x[2] = se2.wrap_angle(float(x[2]))
+            for k in range(len(self.clones)):
+                j = BASE_DIM + 3 * k + 2
+                x[j] = se2.wrap_angle(float(x[j]))
+            kf.x = x
+            kf.y, kf.S, kf.SI, kf.K = y, S, SI, K
+            kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
+        self.last = Innovation(y, S, nis, accepted)
+        return self.last
+
+    def update_gyro(self, t_prev: float, z: float, dt: float, var: float,
+                    threshold: float | None) -> Innovation:
+        """Integrated gyro over [t_prev, now]: z = yaw_now - yaw_prev + b * dt + noise(var)."""
+        c = self.clone_index(t_prev)
+        x = self.kf.x
+        H = np.zeros((1, self.dim))
+        H[0, 2] = 1.0
+        H[0, c + 2] = -1.0
+        H[0, BIAS] = dt
+        h = se2.wrap_angle(x[2] - x[c + 2]) + x[BIAS] * dt
+        y = np.array([se2.wrap_angle(z - h)])
+        return self._update(y, H, np.array([[var]]), threshold)
+
+    def update_relative(self, t0: float, z: np.ndarray, R: np.ndarray, threshold: float | None) -> Innovation:
+        """Increment z = between(pose(t0), pose(now)), linearised at pose(now) = pose(t0) * z."""
+        c = self.clone_index(t0)
+        x = self.kf.x
+        clone = x[c:c + 3]
+        p_lin = se2.compose(clone, z)
+        _, jp = se2.between_jacobians(clone, p_lin)
+        ja, _ = se2.between_jacobians(clone, p_lin)
+        d = x[POSE] - p_lin
+        d[2] = se2.wrap_angle(d[2])
+        y = -jp @ d
+        y[2] = se2.wrap_angle(y[2])
+        H = np.zeros((3, self.dim))
+        H[:, POSE] = jp
+        H[:, c:c + 3] = ja
+        return self._update(y, H, R, threshold)
+
+    def update_position(self, z: np.ndarray, R: np.ndarray, threshold: float | None) -> Innovation:
+        H = np.zeros((2, self.dim))
+        H[0, 0] = H[1, 1] = 1.0
+        return self._update(z - self.kf.x[0:2], H, R, threshold)
+
+    def update_heading(self, z: float, var: float, threshold: float | None) -> Innovation:
+        H = np.zeros((1, self.dim))
+        H[0, 2] = 1.0
+        return self._update(np.array([se2.wrap_angle(z - self.kf.x[2])]), H, np.array([[var]]), threshold)
+
+    def update_range(self, anchor: np.ndarray, d: float, var: float, threshold: float | None) -> Innovation | None:
+        v = self.kf.x[0:2] - anchor
+        r = math.hypot(v[0], v[1])
+        if r < 1e-6:
+            return None  # the range Jacobian is undefined on the anchor
+        H = np.zeros((1, self.dim))
+        H[0, 0:2] = v / r
+        return self._update(np.array([d - r]), H, np.array([[var]]), threshold)

@@ -1,0 +1,497 @@
+"""`Estimator`: the one facade robot code talks to.
+
+Measurements are kept in a history window and applied in time order at *nodes*: the stamps that
+odometry intervals start or end at and that absolute fixes carry. Between consecutive nodes the
+pose follows a random walk, gyro samples are preintegrated into one yaw increment, and relative
+increments connect any two nodes. A measurement that arrives late (inside the window) makes the
+estimator rewind to the last node it does not affect and replay from there, so the estimate is
+the one in-order arrival would have given.
+
+The EKF engine runs for every backend: it is the filter for `Backend.EKF`, and it makes the
+gating decisions (innovation, its covariance, NIS) for all backends, so that they fuse the same
+measurements. The gtsam backends receive the accepted measurements as factors and smooth them.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_left, bisect_right, insort
+from collections import defaultdict
+from functools import lru_cache
+from typing import Iterable
+
+import numpy as np
+from scipy.stats import chi2
+
+from . import se2
+from .config import Backend, EstimatorConfig, LatePolicy
+from .ekf import EkfEngine, Innovation
+from .gyro import GyroBuffer
+from .measurements import Absolute, DiscreteAction, Kind, Relative, action_increment, wheel_increment
+from .results import GoalEstimate, SourceHealth, State
+from .validation import check_covariance, check_interval, check_positive, check_stamp, check_vector
+
+__all__ = ["Estimator"]
+
+IMU_SOURCE = "imu"
+
+
+@lru_cache(maxsize=64)
+def _gate_threshold(quantile: float, dof: int) -> float:
+    return float(chi2.ppf(quantile, dof))
+
+
+class Estimator:
+    """Fuses SE(2) increments, wheel odometry, gyro, ranges and absolute fixes.
+
+    Frames (REP-103): poses are (x, y, yaw) of the body in the world frame fixed at `reset`;
+    increments are inverse(T_t0) T_t1. Stamps in seconds, distances in metres, angles in radians.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None) -> None:
+        if config is not None and not isinstance(config, EstimatorConfig):
+            raise TypeError(f"config must be an EstimatorConfig, got {type(config).__name__}")
+        self.config = config if config is not None else EstimatorConfig()
+        self._ekf = EkfEngine()
+        self._graph = None
+        if self.config.backend != Backend.EKF:
+            from .graph import GraphBackend
+
+            self._graph = GraphBackend(self.config)
+        self._ready = False
+        self.reset()
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def reset(self, t: float = 0.0, pose=(0.0, 0.0, 0.0), cov=None, goal=None) -> None:
+        """Start over at stamp `t` with `pose` (x, y, yaw) and its 3x3 covariance (default from
+        `config.prior_sigma`). `goal` (x, y) is the point-goal in the frame of `pose`."""
+        src = "reset"
+        t = check_stamp(src, "t", t)
+        pose = check_vector(src, "pose", pose, 3)
+        pose[2] = se2.wrap_angle(pose[2])
+        if cov is None:
+            cov = np.diag(np.square(self.config.prior_sigma))
+        cov = check_covariance(src, "cov", cov, 3)
+        goal_w = None
+        if goal is not None:
+            goal_w = se2.transform_point(pose, check_vector(src, "goal", goal, 2))
+        self._t0 = t
+        self._goal_w = goal_w
+        self._nodes: list[float] = [t]
+        self._snap: dict[float, tuple] = {}
+        self._rel: list[Relative] = []  # sorted by t1
+        self._rel_t1: list[float] = []
+        self._at_node: dict[float, list] = defaultdict(list)  # events applied at each node
+        self._gyro = GyroBuffer()
+        self._gyro_result: dict[float, Innovation] = {}  # node stamp -> gyro update of its interval
+        self._seq = 0
+        self._newest = t
+        self._archived: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
+        self._last_nis: dict[str, float] = {}
+        self._last_stamp: dict[str, float] = {}
+        self._prunable = 0
+        self._ekf.reset(pose, cov, self.config.gyro_bias_sigma ** 2)
+        self._prior = self._ekf.snapshot()
+        self._snap[t] = self._prior
+        if self._graph is not None:
+            self._graph.reset(t, pose, cov, self.config.gyro_bias_sigma ** 2)
+        self._ready = True
+
+    # -- measurements ---------------------------------------------------------------------------
+    def add_odometry(self, t0: float, t1: float, delta, cov, source: str = "vo") -> bool:
+        """An SE(2) increment `delta` = (dx, dy, dyaw) of the body at t1 in the body frame at t0,
+        with its 3x3 covariance over additive (dx, dy, dyaw). Returns True if fused (False: gated
+        or too late)."""
+        source = self._check_source(source)
+        t0, t1 = check_interval(source, t0, t1)
+        z = check_vector(source, "delta", delta, 3)
+        z[2] = se2.wrap_angle(z[2])
+        cov = check_covariance(source, "cov", cov, 3)
+        return self._add_relative(Relative(t0, t1, z, cov, source, Kind.ODOMETRY, self._next_seq()))
+
+    def add_wheel(self, t0: float, t1: float, distance: float, dyaw: float, cov=None,
+                  source: str = "wheel") -> bool:
+        """Wheel odometry over [t0, t1]: arc length `distance` (m, negative when reversing) and
+        heading change `dyaw` (rad), with a 2x2 covariance over (distance, dyaw); by default the
+        slip-proportional one of the config."""
+        source = self._check_source(source)
+        t0, t1 = check_interval(source, t0, t1)
+        s = float(check_vector(source, "distance", distance, 0))
+        th = float(check_vector(source, "dyaw", dyaw, 0))
+        c = self.config
+        if cov is None:
+            sd = c.wheel_distance_slip * abs(s) + c.wheel_sigma_floor
+            sy = c.wheel_yaw_slip * abs(s) + c.wheel_yaw_scale * abs(th) + c.wheel_sigma_floor
+            cov = np.diag([sd * sd, sy * sy])
+        cov = check_covariance(source, "cov", cov, 2)
+        lateral = (c.wheel_lateral_sigma * abs(s) + c.wheel_sigma_floor) ** 2
+        z, cov3 = wheel_increment(s, th, cov, lateral)
+        return self._add_relative(Relative(t0, t1, z, cov3, source, Kind.WHEEL, self._next_seq()))
+
+    def add_action(self, t0: float, t1: float, action: int, noise_multiplier: float = 0.5,
+                   source: str = "action") -> bool:
+        """Prior of a commanded discrete action (STOP=0, FORWARD=1, LEFT=2, RIGHT=3) over [t0, t1],
+        from the LoCoBot actuation-noise model. It is gated like any source, so a blocked robot's
+        command is refused when the other sensors disagree."""
+        source = self._check_source(source)
+        t0, t1 = check_interval(source, t0, t1)
+        try:
+            action = DiscreteAction(int(action))
+        except (TypeError, ValueError):
+            raise ValueError(f"source {source!r}: action must be 0..3 (STOP, FORWARD, LEFT, RIGHT), got {action!r}") from None
+        noise_multiplier = check_positive(source, "noise_multiplier", noise_multiplier)
+        z, cov = action_increment(action, noise_multiplier)
+        return self._add_relative(Relative(t0, t1, z, cov, source, Kind.ACTION, self._next_seq()))
+
+    def add_imu(self, t: float, gyro_z: float, accel_xy=None) -> bool:
+        """One IMU sample: yaw rate `gyro_z` (rad/s, bias included) standing for the rate since the
+        previous sample. `accel_xy` (m/s^2, body frame) is checked but not used by the model."""
+        self._require_ready()
+        if type(t) is not float or type(gyro_z) is not float:
+            t = check_stamp(IMU_SOURCE, "t", t)
+            gyro_z = float(check_vector(IMU_SOURCE, "gyro_z", gyro_z, 0))
+        elif not (t - t == 0.0 and gyro_z - gyro_z == 0.0):  # fast finite check for floats
+            check_stamp(IMU_SOURCE, "t", t)
+            check_vector(IMU_SOURCE, "gyro_z", gyro_z, 0)
+        if accel_xy is not None:
+            check_vector(IMU_SOURCE, "accel_xy", accel_xy, 2)
+        if t < self._horizon():
+            return self._late(IMU_SOURCE, t)
+        if t > self._newest:
+            self._newest = t
+        self._last_stamp[IMU_SOURCE] = max(t, self._last_stamp.get(IMU_SOURCE, t))
+        gyro = self._gyro
+        if not gyro.t or t > gyro.t[-1]:
+            gyro.t.append(t)
+            gyro.w.append(gyro_z)
+            start = gyro.t[-2] if len(gyro.t) > 1 else t
+        else:
+            start = gyro.add(t, gyro_z)
+        if start < self._nodes[-1] - self.config.node_tolerance:
+            # The sample changes the yaw increment of intervals already applied: replay them.
+            i = max(1, bisect_right(self._nodes, start))
+            self._replay_from(i)
+        return True
+
+    def add_position(self, t: float, xy, cov, source: str = "position") -> bool:
+        """Absolute position fix (x, y) in the world frame with its 2x2 covariance."""
+        source = self._check_source(source)
+        t = check_stamp(source, "t", t)
+        z = check_vector(source, "xy", xy, 2)
+        cov = check_covariance(source, "cov", cov, 2)
+        return self._add_absolute(Absolute(t, z, cov, source, Kind.POSITION, self._next_seq()))
+
+    def add_heading(self, t: float, yaw: float, var: float, source: str = "heading") -> bool:
+        """Absolute heading (rad, world frame) with variance `var` (rad^2)."""
+        source = self._check_source(source)
+        t = check_stamp(source, "t", t)
+        z = check_vector(source, "yaw", yaw, 0).reshape(1)
+        z[0] = se2.wrap_angle(z[0])
+        var = check_positive(source, "var", var)
+        return self._add_absolute(Absolute(t, z, np.array([[var]]), source, Kind.HEADING, self._next_seq()))
+
+    def add_range(self, t: float, anchor_xy, distance: float, sigma: float, source: str = "range") -> bool:
+        """Range (m) from the body origin to a known anchor at `anchor_xy` (world frame), with
+        standard deviation `sigma` (m)."""
+        source = self._check_source(source)
+        t = check_stamp(source, "t", t)
+        anchor = check_vector(source, "anchor_xy", anchor_xy, 2)
+        d = check_positive(source, "distance", distance, allow_zero=True)
+        sigma = check_positive(source, "sigma", sigma)
+        ev = Absolute(t, np.array([d]), np.array([[sigma * sigma]]), source, Kind.RANGE, self._next_seq(),
+                      anchor=anchor)
+        return self._add_absolute(ev)
+
+    # -- queries --------------------------------------------------------------------------------
+    def state(self, t: float | None = None) -> State:
+        """Estimate at the newest node, or at the latest node at or before `t` (`.t` says which)."""
+        self._require_ready()
+        if t is None:
+            stamp = self._nodes[-1]
+        else:
+            t = check_stamp("state", "t", t)
+            i = bisect_right(self._nodes, t + self.config.node_tolerance) - 1
+            if i < 0:
+                raise ValueError(f"state: t={t} is before the oldest pose kept ({self._nodes[0]})")
+            stamp = self._nodes[i]
+        if self._graph is not None:
+            pose, cov, b, bv = self._graph.estimate(stamp)
+        else:
+            snap = self._snap[stamp] if stamp != self._nodes[-1] else self._ekf.snapshot()
+            x, P, _ = snap
+            pose, cov, b, bv = x[0:3].copy(), P[0:3, 0:3].copy(), float(x[3]), float(P[3, 3])
+        return State(stamp, pose, cov, b, bv)
+
+    def goal(self) -> GoalEstimate:
+        """The point-goal in the current body frame, with covariance from the pose's."""
+        if self._goal_w is None:
+            raise ValueError("goal: no goal was given; pass goal=(x, y) to reset()")
+        s = self.state()
+        b = se2.inverse_transform_point(s.pose, self._goal_w)
+        c, sn = np.cos(s.pose[2]), np.sin(s.pose[2])
+        # d b / d (x, y, yaw) for b = R(-yaw) (g - p).
+        J = np.array([[-c, -sn, b[1]], [sn, -c, -b[0]]])
+        cov = J @ s.cov @ J.T
+        dist = float(np.hypot(b[0], b[1]))
+        if dist > 1e-9:
+            jd = b / dist
+            jb = np.array([-b[1], b[0]]) / (dist * dist)
+            dvar, bvar = float(jd @ cov @ jd), float(jb @ cov @ jb)
+        else:
+            dvar, bvar = float(np.trace(cov)), float("inf")
+        return GoalEstimate(b, cov, dist, float(np.arctan2(b[1], b[0])), dvar, bvar)
+
+    def health(self) -> dict[str, SourceHealth]:
+        """Per source: accepted, rejected (of which late), last NIS, last stamp."""
+        counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
+        for src, (a, r, late) in self._archived.items():
+            counts[src] = [a, r, late]
+        for evs in self._at_node.values():
+            for ev in evs:
+                counts[ev.source][0 if ev.accepted else 1] += 1
+        for inn in self._gyro_result.values():
+            counts[IMU_SOURCE][0 if inn.accepted else 1] += 1
+        names = set(counts) | set(self._last_stamp)
+        return {s: SourceHealth(counts[s][0], counts[s][1], counts[s][2], self._last_nis.get(s),
+                                self._last_stamp.get(s)) for s in sorted(names)}
+
+    @property
+    def last_innovation(self) -> Innovation | None:
+        """Innovation y, its covariance S, NIS and decision of the last update applied."""
+        return self._ekf.last
+
+    @property
+    def nodes(self) -> list[float]:
+        """Stamps of the poses kept in the history window."""
+        return list(self._nodes)
+
+    # -- internals: bookkeeping -------------------------------------------------------------------
+    def _require_ready(self) -> None:
+        if not self._ready:
+            raise RuntimeError("Estimator: call reset() first")
+
+    def _check_source(self, source) -> str:
+        self._require_ready()
+        if not isinstance(source, str) or not source:
+            raise TypeError(f"source must be a non-empty string, got {source!r}")
+        if source == IMU_SOURCE:
+            raise ValueError(f"source {source!r} is reserved for add_imu")
+        return source
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def _horizon(self) -> float:
+        return max(self._newest - self.config.history_window, self._t0)
+
+    def _late(self, source: str, stamp: float) -> bool:
+        if self.config.late_policy == LatePolicy.RAISE:
+            raise ValueError(f"source {source!r}: stamp {stamp} is older than the history window "
+                             f"(oldest accepted {self._horizon()}, window {self.config.history_window} s)")
+        counts = self._archived[source]
+        counts[1] += 1
+        counts[2] += 1
+        return False
+
+    def _node_key(self, t: float) -> tuple[float, bool]:
+        """The node stamp for t (an existing node within tolerance, else t) and whether it is new."""
+        tol = self.config.node_tolerance
+        nodes = self._nodes
+        if t > nodes[-1] + tol:
+            return t, True
+        i = bisect_left(nodes, t - tol)
+        if i < len(nodes) and abs(nodes[i] - t) <= tol:
+            return nodes[i], False
+        return t, True
+
+    def _insert_node(self, t: float) -> None:
+        if t > self._nodes[-1]:
+            self._nodes.append(t)
+        else:
+            insort(self._nodes, t)
+
+    @staticmethod
+    def _order(ev) -> tuple:
+        # Canonical order of the measurements applied at one node, independent of arrival order.
+        t0 = ev.t0 if isinstance(ev, Relative) else ev.t
+        return (int(ev.kind), ev.source, t0, tuple(ev.z.tolist()), ev.seq)
+
+    # -- internals: adding ------------------------------------------------------------------------
+    def _add_relative(self, ev: Relative) -> bool:
+        if ev.t0 < self._horizon() - self.config.node_tolerance:
+            return self._late(ev.source, ev.t0)
+        ev.t0, new0 = self._node_key(ev.t0)
+        ev.t1, new1 = self._node_key(ev.t1)
+        if ev.t1 <= ev.t0:
+            raise ValueError(f"source {ev.source!r}: t1 must be after t0 by more than the node tolerance")
+        self._newest = max(self._newest, ev.t1)
+        self._last_stamp[ev.source] = max(ev.t1, self._last_stamp.get(ev.source, ev.t1))
+        last = self._nodes[-1]
+        if new0:
+            self._insert_node(ev.t0)
+        if new1:
+            self._insert_node(ev.t1)
+        k = bisect_right(self._rel_t1, ev.t1)
+        self._rel_t1.insert(k, ev.t1)
+        self._rel.insert(k, ev)
+        self._at_node[ev.t1].append(ev)
+        if ev.t0 == last and new1 and ev.t1 == self._nodes[-1]:
+            self._process_new_last()  # the common case: the next step of odometry
+        elif (ev.t1 == last and not new0 and self._ekf.clone_index(ev.t0) is not None
+              and self._is_last_in_order(ev)):
+            self._apply_late_at_last(ev)  # another source for the newest interval
+        else:
+            self._replay_from(self._nodes.index(ev.t0) + (0 if new0 else 1))
+        self._maybe_prune()
+        return bool(ev.accepted)
+
+    def _add_absolute(self, ev: Absolute) -> bool:
+        if ev.t < self._horizon() - self.config.node_tolerance:
+            return self._late(ev.source, ev.t)
+        ev.t, new = self._node_key(ev.t)
+        self._newest = max(self._newest, ev.t)
+        self._last_stamp[ev.source] = max(ev.t, self._last_stamp.get(ev.source, ev.t))
+        last = self._nodes[-1]
+        if new:
+            self._insert_node(ev.t)
+        self._at_node[ev.t].append(ev)
+        if new and ev.t == self._nodes[-1]:
+            self._process_new_last()
+        elif ev.t == last and not new and self._is_last_in_order(ev):
+            self._apply_late_at_last(ev)
+        else:
+            self._replay_from(self._nodes.index(ev.t))
+        self._maybe_prune()
+        return bool(ev.accepted)
+
+    def _is_last_in_order(self, ev) -> bool:
+        evs = self._at_node[ev.stamp]
+        key = self._order(ev)
+        return all(self._order(o) <= key for o in evs if o is not ev)
+
+    # -- internals: processing --------------------------------------------------------------------
+    def _threshold(self, source: str, dof: int) -> float | None:
+        q = self.config.gate_for(source)
+        return None if q is None else _gate_threshold(q, dof)
+
+    def _apply(self, ev) -> None:
+        ekf = self._ekf
+        if isinstance(ev, Relative):
+            inn = ekf.update_relative(ev.t0, ev.z, ev.cov, self._threshold(ev.source, 3))
+        elif ev.kind == Kind.POSITION:
+            inn = ekf.update_position(ev.z, ev.cov, self._threshold(ev.source, 2))
+        elif ev.kind == Kind.HEADING:
+            inn = ekf.update_heading(float(ev.z[0]), float(ev.cov[0, 0]), self._threshold(ev.source, 1))
+        else:
+            inn = ekf.update_range(ev.anchor, float(ev.z[0]), float(ev.cov[0, 0]), self._threshold(ev.source, 1))
+        ev.accepted = inn is not None and inn.accepted
+        ev.nis = None if inn is None else inn.nis
+        if inn is not None:
+            self._last_nis[ev.source] = inn.nis
+
+    def _process_node(self, i: int) -> list:
+        """Apply node i (interval from node i-1), given the state after node i-1."""
+        c = self.config
+        t_prev, t = self._nodes[i - 1], self._nodes[i]
+        k = bisect_right(self._rel_t1, t_prev)
+        keep = {r.t0 for r in self._rel[k:] if r.t0 < t_prev}
+        self._ekf.begin_interval(t_prev, t, keep, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2,
+                                 c.gyro_bias_walk ** 2)
+        gyro = self._gyro.integrate(t_prev, t, c.node_tolerance)
+        self._gyro_result.pop(t, None)
+        if gyro is not None:
+            z, dt = gyro
+            inn = self._ekf.update_gyro(t_prev, z, dt, c.gyro_noise_density ** 2 * dt,
+                                        self._threshold(IMU_SOURCE, 1))
+            self._gyro_result[t] = inn
+            self._last_nis[IMU_SOURCE] = inn.nis
+        evs = self._at_node.get(t, ())
+        if len(evs) > 1:
+            evs.sort(key=self._order)
+        for ev in evs:
+            self._apply(ev)
+        self._snap[t] = self._ekf.snapshot()
+        return evs
+
+    def _process_new_last(self) -> None:
+        i = len(self._nodes) - 1
+        evs = self._process_node(i)
+        if self._graph is not None:
+            self._graph.replace_from(self._nodes[i], [self._group(i, evs)], self._ekf)
+
+    def _apply_late_at_last(self, ev) -> None:
+        self._apply(ev)
+        t = self._nodes[-1]
+        self._snap[t] = self._ekf.snapshot()
+        if self._graph is not None and ev.accepted:
+            self._graph.add_events(t, [ev])
+
+    def _replay_from(self, i: int) -> None:
+        """Restore the state after node i-1 and apply nodes i.. again (node 0: the reset prior)."""
+        groups = []
+        if i == 0 and self._nodes[0] != self._t0:
+            i = 1  # the oldest node kept is a pruned history's base: it is never re-applied
+        if i == 0:
+            self._ekf.restore(self._prior)
+            evs = self._at_node.get(self._nodes[0], [])
+            evs.sort(key=self._order)
+            for ev in evs:
+                self._apply(ev)
+            self._snap[self._nodes[0]] = self._ekf.snapshot()
+            groups.append(self._group(0, evs))
+            i = 1
+        else:
+            self._ekf.restore(self._snap[self._nodes[i - 1]])
+        for j in range(i, len(self._nodes)):
+            evs = self._process_node(j)
+            if self._graph is not None:
+                groups.append(self._group(j, evs))
+        if self._graph is not None and groups:
+            self._graph.replace_from(groups[0]["t"], groups, self._ekf)
+
+    def _group(self, i: int, evs: Iterable) -> dict:
+        """What node i contributes to a factor graph: its interval and the accepted measurements."""
+        c = self.config
+        t = self._nodes[i]
+        t_prev = self._nodes[i - 1] if i > 0 else None
+        gyro = self._gyro_result.get(t) if i > 0 else None
+        g = None
+        if gyro is not None and gyro.accepted:
+            z, dt = self._gyro.integrate(t_prev, t, c.node_tolerance)
+            g = (z, dt, c.gyro_noise_density ** 2 * dt)
+        x = self._ekf.kf.x
+        return {"t_prev": t_prev, "t": t, "pose": x[0:3].copy(), "bias": float(x[3]), "gyro": g,
+                "events": [e for e in evs if e.accepted]}
+
+    def _maybe_prune(self) -> None:
+        """Forget nodes and measurements older than the window, keeping the newest such node."""
+        self._prunable += 1
+        if self._prunable < 64:
+            return
+        self._prunable = 0
+        horizon = self._horizon()
+        k = bisect_right(self._nodes, horizon) - 1
+        if k <= 0:
+            return
+        base = self._nodes[k]
+        for t in self._nodes[:k]:
+            self._snap.pop(t, None)
+            inn = self._gyro_result.pop(t, None)
+            if inn is not None:
+                self._archived[IMU_SOURCE][0 if inn.accepted else 1] += 1
+            for ev in self._at_node.pop(t, []):
+                self._archived[ev.source][0 if ev.accepted else 1] += 1
+        # Gyro decisions at the base node stay: it is still reported but never replayed.
+        inn = self._gyro_result.pop(base, None)
+        if inn is not None:
+            self._archived[IMU_SOURCE][0 if inn.accepted else 1] += 1
+        for ev in self._at_node.pop(base, []):
+            self._archived[ev.source][0 if ev.accepted else 1] += 1
+        self._at_node[base] = []
+        del self._nodes[:k]
+        j = bisect_right(self._rel_t1, base)
+        del self._rel[:j]
+        del self._rel_t1[:j]
+        self._gyro.prune(base)
+        if self._graph is not None:
+            self._graph.forget_before(base)

@@ -1,0 +1,137 @@
+"""Measurement records as the estimator stores them in its history window, and the models that
+turn raw wheel readings and commanded actions into SE(2) increments."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+__all__ = ["Kind", "Relative", "Absolute", "wheel_increment", "action_increment", "DiscreteAction"]
+
+
+class Kind(IntEnum):
+    """Measurement kinds, in the order they are applied at one stamp (why: gyro first, then
+    odometry; the wheels, which slip, are gated against the odometry; the action prior last)."""
+
+    ODOMETRY = 1
+    WHEEL = 2
+    ACTION = 3
+    POSITION = 4
+    HEADING = 5
+    RANGE = 6
+
+
+class DiscreteAction(IntEnum):
+    """PointNav actions: STOP=0, FORWARD=1 (0.25 m), LEFT=2 (+30 deg), RIGHT=3 (-30 deg)."""
+
+    STOP = 0
+    FORWARD = 1
+    LEFT = 2
+    RIGHT = 3
+
+
+@dataclass
+class Relative:
+    """An SE(2) increment z = inverse(T_t0) T_t1 with 3x3 covariance over additive (dx, dy, dyaw)."""
+
+    t0: float
+    t1: float
+    z: np.ndarray
+    cov: np.ndarray
+    source: str
+    kind: Kind
+    seq: int
+    accepted: bool | None = None
+    nis: float | None = None
+
+    @property
+    def stamp(self) -> float:
+        return self.t1
+
+    @property
+    def earliest(self) -> float:
+        return self.t0
+
+
+@dataclass
+class Absolute:
+    """An absolute fix at stamp t. POSITION: z (2,), cov 2x2; HEADING: z (1,), cov 1x1;
+    RANGE: z (1,) distance to `anchor` (2,), cov 1x1."""
+
+    t: float
+    z: np.ndarray
+    cov: np.ndarray
+    source: str
+    kind: Kind
+    seq: int
+    anchor: np.ndarray | None = None
+    accepted: bool | None = None
+    nis: float | None = None
+
+    @property
+    def stamp(self) -> float:
+        return self.t
+
+    @property
+    def earliest(self) -> float:
+        return self.t
+
+
+def wheel_increment(distance: float, dyaw: float, cov2: np.ndarray, lateral_var: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Arc model of differential-drive odometry.
+
+    A constant-curvature arc of length `distance` (m) and heading change `dyaw` (rad) ends at
+    dx = s sin(th)/th, dy = s (1 - cos(th))/th. The 2x2 covariance over (s, th) maps through the
+    Jacobian; `lateral_var` (m^2) adds side slip across the chord so the 3x3 result is full rank.
+    Returns (increment (3,), covariance 3x3 over additive (dx, dy, dyaw)).
+    """
+    s, th = float(distance), float(dyaw)
+    if abs(th) < 1e-6:
+        a, b = 1.0 - th * th / 6.0, th / 2.0
+        da, db = -th / 3.0, 0.5
+    else:
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th
+        da = (th * math.cos(th) - math.sin(th)) / (th * th)
+        db = (th * math.sin(th) - (1.0 - math.cos(th))) / (th * th)
+    z = np.array([s * a, s * b, th])
+    j = np.array([[a, s * da], [b, s * db], [0.0, 1.0]])
+    cov = j @ cov2 @ j.T
+    # Side slip is perpendicular to the chord, whose direction is th/2.
+    n = np.array([-math.sin(th / 2.0), math.cos(th / 2.0), 0.0])
+    cov = cov + lateral_var * np.outer(n, n)
+    return z, 0.5 * (cov + cov.T)
+
+
+# PyRobot LoCoBot actuation noise of the Habitat challenge: noise means and diagonal variances of
+# the unscaled model; a sample is scaled by the noise multiplier (0.5 in the challenge), so the
+# mean scales by m and the variance by m^2.
+_FORWARD_NOISE_MEAN = np.array([0.017, 0.042, 0.031])
+_FORWARD_NOISE_VAR = np.array([0.007, 0.023, 0.026])
+_TURN_NOISE_MEAN = np.array([0.001, 0.005, 0.043])
+_TURN_NOISE_VAR = np.array([0.001, 0.004, 0.017])
+FORWARD_STEP = 0.25  # m
+TURN_STEP = math.radians(30.0)  # rad
+
+
+def action_increment(action: DiscreteAction, noise_multiplier: float = 0.5
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Prior increment (mean (3,), 3x3 covariance) of a commanded discrete action.
+
+    Nominal motion plus the actuation noise mean; RIGHT mirrors LEFT (y and yaw negated); STOP does
+    not move (a tiny covariance keeps it full rank).
+    """
+    action = DiscreteAction(action)
+    m = float(noise_multiplier)
+    if action == DiscreteAction.FORWARD:
+        mean = np.array([FORWARD_STEP, 0.0, 0.0]) + m * _FORWARD_NOISE_MEAN
+        return mean, np.diag(m * m * _FORWARD_NOISE_VAR)
+    if action in (DiscreteAction.LEFT, DiscreteAction.RIGHT):
+        mean = np.array([0.0, 0.0, TURN_STEP]) + m * _TURN_NOISE_MEAN
+        if action == DiscreteAction.RIGHT:
+            mean = mean * np.array([1.0, -1.0, -1.0])
+        return mean, np.diag(m * m * _TURN_NOISE_VAR)
+    return np.zeros(3), np.diag([1e-6, 1e-6, 1e-6])

@@ -1,0 +1,58 @@
+"""What the estimator returns: the state, the point-goal and per-source health."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["State", "GoalEstimate", "SourceHealth"]
+
+
+@dataclass(frozen=True)
+class State:
+    """Estimate at stamp `t` (s).
+
+    pose: (x, y, yaw) of the body in the world frame (the frame of the reset pose's parent);
+    cov: 3x3 covariance over additive perturbations of (x, y, yaw) in the world frame;
+    gyro_bias: rad/s, with variance `gyro_bias_var`.
+    """
+
+    t: float
+    pose: np.ndarray
+    cov: np.ndarray
+    gyro_bias: float
+    gyro_bias_var: float
+
+
+@dataclass(frozen=True)
+class GoalEstimate:
+    """The point-goal in the current body frame (x forward, y left), metres.
+
+    cov is its 2x2 covariance, propagated from the pose covariance (the goal itself is known
+    exactly in the world frame). distance (m) and bearing (rad, counter-clockwise from x) are
+    given with their first-order variances.
+    """
+
+    xy: np.ndarray
+    cov: np.ndarray
+    distance: float
+    bearing: float
+    distance_var: float
+    bearing_var: float
+
+
+@dataclass(frozen=True)
+class SourceHealth:
+    """Per-source bookkeeping.
+
+    accepted / rejected: measurements fused / refused by the gate or as too late (`late` counts the
+    latter); last_nis: normalised innovation squared of the last gated measurement (None if none);
+    last_stamp: the newest stamp seen from this source.
+    """
+
+    accepted: int
+    rejected: int
+    late: int
+    last_nis: float | None
+    last_stamp: float | None

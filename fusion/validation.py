@@ -1,0 +1,75 @@
+"""Checks on measurement arguments. Each failure names the source and the argument."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["check_stamp", "check_vector", "check_covariance", "check_positive", "check_interval"]
+
+
+def _fail(source: str, arg: str, msg: str, exc=ValueError):
+    raise exc(f"source {source!r}: {arg} {msg}")
+
+
+def check_stamp(source: str, arg: str, t) -> float:
+    """A finite time stamp in seconds."""
+    if isinstance(t, (bool, np.bool_)) or not isinstance(t, (int, float, np.integer, np.floating)):
+        _fail(source, arg, f"must be a number of seconds, got {type(t).__name__}", TypeError)
+    t = float(t)
+    if not math.isfinite(t):
+        _fail(source, arg, f"must be finite, got {t}")
+    return t
+
+
+def check_interval(source: str, t0, t1) -> tuple[float, float]:
+    """Two stamps with t1 after t0."""
+    t0, t1 = check_stamp(source, "t0", t0), check_stamp(source, "t1", t1)
+    if not t1 > t0:
+        _fail(source, "t1", f"must be after t0, got t0={t0} and t1={t1}")
+    return t0, t1
+
+
+def check_vector(source: str, arg: str, v, n: int) -> np.ndarray:
+    """A finite float vector of length n (a scalar when n == 0)."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        _fail(source, arg, f"must be numeric, got {type(v).__name__}", TypeError)
+    if n == 0:
+        if a.ndim != 0:
+            _fail(source, arg, f"must be a scalar, got shape {a.shape}")
+    elif a.shape != (n,):
+        _fail(source, arg, f"must have shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        _fail(source, arg, f"must be finite, got {a.tolist()}")
+    return a
+
+
+def check_positive(source: str, arg: str, v, allow_zero: bool = False) -> float:
+    """A finite positive scalar (sigma, variance, range)."""
+    x = float(check_vector(source, arg, v, 0))
+    if x < 0 or (x == 0 and not allow_zero):
+        _fail(source, arg, f"must be {'>= 0' if allow_zero else '> 0'}, got {x}")
+    return x
+
+
+def check_covariance(source: str, arg: str, c, n: int) -> np.ndarray:
+    """A finite, symmetric, positive-definite n x n matrix."""
+    try:
+        a = np.asarray(c, dtype=float)
+    except (TypeError, ValueError):
+        _fail(source, arg, f"must be a numeric {n}x{n} matrix, got {type(c).__name__}", TypeError)
+    if a.shape != (n, n):
+        _fail(source, arg, f"must have shape ({n}, {n}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        _fail(source, arg, "must be finite")
+    scale = float(np.abs(a).max())
+    if float(np.abs(a - a.T).max()) > 1e-9 * scale:
+        _fail(source, arg, "must be symmetric")
+    try:
+        np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        _fail(source, arg, f"must be positive definite, eigenvalues {np.linalg.eigvalsh(a).tolist()}")
+    return 0.5 * (a + a.T)
