@@ -62,13 +62,14 @@ class EstimatorConfig:
     wheel_lateral_sigma: float = 0.01  # m of side slip per metre travelled (plus floor)
     wheel_sigma_floor: float = 1e-3  # m or rad, so that a standing robot is not infinitely sure
     fixed_lag: float | None = None  # s; None = twice the history window
-    smoother_iterations: int = 2  # extra relinearisation steps of the gtsam smoothers per query
+    smoother_iterations: int = 1  # extra relinearisation steps of the gtsam smoothers per query
+    relinearize_threshold: float = 0.05  # tangent-space delta above which gtsam relinearises a pose
     node_tolerance: float = 1e-6  # s: stamps closer than this are the same node
 
     def __post_init__(self) -> None:
         self.backend = _parse_enum(Backend, self.backend, "backend")
         self.late_policy = _parse_enum(LatePolicy, self.late_policy, "late_policy")
-        positive = ["history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
+        positive = ["relinearize_threshold", "history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
                     "gyro_bias_sigma", "node_tolerance", "wheel_sigma_floor"]
         non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
                         "wheel_lateral_sigma"]

@@ -91,7 +91,7 @@ class GraphBackend:
 
     def _new_smoother(self):
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(0.001)
+        params.setRelinearizeThreshold(self.config.relinearize_threshold)
         params.relinearizeSkip = 1
         if self.fixed_lag:
             return gtsam.IncrementalFixedLagSmoother(self.config.smoother_lag, params)

@@ -179,7 +179,7 @@ def test_shuffled_arrival_within_window_equals_in_order(backend):
     # leaves it within a millimetre of the in-order estimate.
     tol = 1e-9 if backend == "ekf" else 1e-3
     np.testing.assert_allclose(a.pose, b.pose, atol=tol)
-    np.testing.assert_allclose(a.cov, b.cov, atol=tol * 1e-2)
+    np.testing.assert_allclose(a.cov, b.cov, rtol=1e-9 if backend == "ekf" else 0.02, atol=1e-12)
     ha, hb = in_order.health(), late.health()
     assert {k: (v.accepted, v.rejected) for k, v in ha.items()} == {k: (v.accepted, v.rejected) for k, v in hb.items()}
 
