@@ -46,7 +46,7 @@ class EstimatorConfig:
     """
 
     backend: Backend | str = Backend.EKF
-    history_window: float = 10.0  # s: late measurements up to this age are fused exactly
+    history_window: float = 5.0  # s: late measurements up to this age are fused exactly
     late_policy: LatePolicy | str = LatePolicy.REJECT
     gate_quantile: float | None = 0.9999  # chi-square quantile of the Mahalanobis gate; None = off
     gate_quantiles: Mapping[str, float | None] = field(default_factory=dict)  # per-source override
@@ -61,9 +61,10 @@ class EstimatorConfig:
     wheel_yaw_scale: float = 0.05  # sigma of heading change per radian turned
     wheel_lateral_sigma: float = 0.01  # m of side slip per metre travelled (plus floor)
     wheel_sigma_floor: float = 1e-3  # m or rad, so that a standing robot is not infinitely sure
-    fixed_lag: float | None = None  # s; None = twice the history window
+    fixed_lag: float | None = None  # s; None = history window + 1 s
     smoother_iterations: int = 1  # extra relinearisation steps of the gtsam smoothers per query
     relinearize_threshold: float = 0.05  # tangent-space delta above which gtsam relinearises a pose
+    relinearize_skip: int = 1  # gtsam checks for relinearisation every this many updates
     node_tolerance: float = 1e-6  # s: stamps closer than this are the same node
 
     def __post_init__(self) -> None:
@@ -84,6 +85,8 @@ class EstimatorConfig:
         for name, q in [("gate_quantile", self.gate_quantile), *self.gate_quantiles.items()]:
             if q is not None and not (0.0 < q < 1.0):
                 raise ValueError(f"EstimatorConfig: gate quantile for {name!r} must be in (0, 1) or None, got {q!r}")
+        if not isinstance(self.relinearize_skip, int) or self.relinearize_skip < 1:
+            raise ValueError(f"EstimatorConfig: relinearize_skip must be an int >= 1, got {self.relinearize_skip!r}")
         if not isinstance(self.smoother_iterations, int) or self.smoother_iterations < 0:
             raise ValueError(f"EstimatorConfig: smoother_iterations must be an int >= 0, got {self.smoother_iterations!r}")
         if self.fixed_lag is not None and not (np.isfinite(self.fixed_lag) and self.fixed_lag >= self.history_window):
@@ -93,7 +96,7 @@ class EstimatorConfig:
     @property
     def smoother_lag(self) -> float:
         """Lag of the fixed-lag smoother in seconds."""
-        return self.fixed_lag if self.fixed_lag is not None else 2.0 * self.history_window
+        return self.fixed_lag if self.fixed_lag is not None else self.history_window + 1.0
 
     def gate_for(self, source: str) -> float | None:
         """Chi-square quantile of the gate for `source` (None: never gated)."""

@@ -27,6 +27,26 @@ BIAS = 3
 BASE_DIM = 4
 
 
+def inv_small(S: np.ndarray) -> np.ndarray:
+    """Inverse of a 1x1, 2x2 or 3x3 matrix by the adjugate (numpy's inv costs ~10 us of overhead
+    at this size); larger matrices go to numpy."""
+    n = S.shape[0]
+    if n == 1:
+        return np.array([[1.0 / S[0, 0]]])
+    if n == 2:
+        (a, b), (c, d) = S.tolist()
+        det = a * d - b * c
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    if n == 3:
+        (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+        A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+        r = 1.0 / (a * A + b * B + c * C)
+        return np.array([[A * r, (c * h - b * i) * r, (b * f - c * e) * r],
+                         [B * r, (a * i - c * g) * r, (c * d - a * f) * r],
+                         [C * r, (b * g - a * h) * r, (a * e - b * d) * r]])
+    return np.linalg.inv(S)
+
+
 class Innovation:
     """The innovation of one measurement, kept for inspection: y, S, NIS and the decision."""
 
@@ -157,7 +177,7 @@ class EkfEngine:
         P = kf.P
         PHT = P @ H.T
         S = H @ PHT + R
-        SI = np.linalg.inv(S)
+        SI = inv_small(S)
         nis = float(y @ SI @ y)
         accepted = threshold is None or nis <= threshold
         if accepted:
@@ -194,8 +214,7 @@ class EkfEngine:
         x = self.kf.x
         clone = x[c:c + 3]
         p_lin = se2.compose(clone, z)
-        _, jp = se2.between_jacobians(clone, p_lin)
-        ja, _ = se2.between_jacobians(clone, p_lin)
+        ja, jp = se2.between_jacobians(clone, p_lin)
         d = x[POSE] - p_lin
         d[2] = se2.wrap_angle(d[2])
         y = -jp @ d

@@ -154,7 +154,7 @@ class Estimator:
             check_vector(IMU_SOURCE, "gyro_z", gyro_z, 0)
         if accel_xy is not None:
             check_vector(IMU_SOURCE, "accel_xy", accel_xy, 2)
-        if t < self._horizon():
+        if self._too_old(t):
             return self._late(IMU_SOURCE, t)
         if t > self._newest:
             self._newest = t
@@ -284,6 +284,19 @@ class Estimator:
     def _horizon(self) -> float:
         return max(self._newest - self.config.history_window, self._t0)
 
+    def _too_old(self, t: float) -> bool:
+        """Whether a measurement stamped t falls outside what can still be replayed: older than the
+        history window, or (fixed-lag smoother) needing a pose the smoother has marginalised."""
+        tol = self.config.node_tolerance
+        if t < self._horizon() - tol:
+            return True
+        if self.config.backend == Backend.FIXED_LAG:
+            # A replay re-adds the interval that ends at or after t, so it touches the node before t.
+            nodes = self._nodes
+            prev = nodes[max(0, bisect_left(nodes, t - tol) - 1)]
+            return prev < nodes[-1] - self.config.smoother_lag + tol
+        return False
+
     def _late(self, source: str, stamp: float) -> bool:
         if self.config.late_policy == LatePolicy.RAISE:
             raise ValueError(f"source {source!r}: stamp {stamp} is older than the history window "
@@ -318,7 +331,7 @@ class Estimator:
 
     # -- internals: adding ------------------------------------------------------------------------
     def _add_relative(self, ev: Relative) -> bool:
-        if ev.t0 < self._horizon() - self.config.node_tolerance:
+        if self._too_old(ev.t0):
             return self._late(ev.source, ev.t0)
         ev.t0, new0 = self._node_key(ev.t0)
         ev.t1, new1 = self._node_key(ev.t1)
@@ -346,7 +359,7 @@ class Estimator:
         return bool(ev.accepted)
 
     def _add_absolute(self, ev: Absolute) -> bool:
-        if ev.t < self._horizon() - self.config.node_tolerance:
+        if self._too_old(ev.t):
             return self._late(ev.source, ev.t)
         ev.t, new = self._node_key(ev.t)
         self._newest = max(self._newest, ev.t)

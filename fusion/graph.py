@@ -92,7 +92,7 @@ class GraphBackend:
     def _new_smoother(self):
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.config.relinearize_threshold)
-        params.relinearizeSkip = 1
+        params.relinearizeSkip = self.config.relinearize_skip
         if self.fixed_lag:
             return gtsam.IncrementalFixedLagSmoother(self.config.smoother_lag, params)
         return gtsam.ISAM2(params)

@@ -56,20 +56,41 @@ def check_positive(source: str, arg: str, v, allow_zero: bool = False) -> float:
 
 
 def check_covariance(source: str, arg: str, c, n: int) -> np.ndarray:
-    """A finite, symmetric, positive-definite n x n matrix."""
+    """A finite, symmetric, positive-definite n x n matrix (returned symmetrised, as float)."""
     try:
         a = np.asarray(c, dtype=float)
     except (TypeError, ValueError):
         _fail(source, arg, f"must be a numeric {n}x{n} matrix, got {type(c).__name__}", TypeError)
     if a.shape != (n, n):
         _fail(source, arg, f"must have shape ({n}, {n}), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    rows = a.tolist()
+    flat = [v for r in rows for v in r]
+    if not all(math.isfinite(v) for v in flat):
         _fail(source, arg, "must be finite")
-    scale = float(np.abs(a).max())
-    if float(np.abs(a - a.T).max()) > 1e-9 * scale:
+    scale = max(abs(v) for v in flat)
+    if any(abs(rows[i][j] - rows[j][i]) > 1e-9 * scale for i in range(n) for j in range(i)):
         _fail(source, arg, "must be symmetric")
-    try:
-        np.linalg.cholesky(a)
-    except np.linalg.LinAlgError:
+    if not _positive_definite(rows, a):
         _fail(source, arg, f"must be positive definite, eigenvalues {np.linalg.eigvalsh(a).tolist()}")
     return 0.5 * (a + a.T)
+
+
+def _positive_definite(rows: list[list[float]], a: np.ndarray) -> bool:
+    """Sylvester's criterion (leading minors > 0) for symmetric 1x1..3x3; Cholesky above."""
+    n = len(rows)
+    if n > 3:
+        try:
+            np.linalg.cholesky(a)
+        except np.linalg.LinAlgError:
+            return False
+        return True
+    m1 = rows[0][0]
+    if n == 1:
+        return m1 > 0
+    (p, q), (r, s) = rows[0][:2], rows[1][:2]
+    m2 = p * s - q * r
+    if n == 2:
+        return m1 > 0 and m2 > 0
+    (a0, b0, c0), (d0, e0, f0), (g0, h0, i0) = rows
+    m3 = a0 * (e0 * i0 - f0 * h0) - b0 * (d0 * i0 - f0 * g0) + c0 * (d0 * h0 - e0 * g0)
+    return m1 > 0 and m2 > 0 and m3 > 0

@@ -123,10 +123,11 @@ def test_backends_agree_on_the_same_stream():
     np.testing.assert_allclose(ekf.pose[:2], isam.pose[:2], atol=0.03)
     assert abs(se2.wrap_angle(ekf.pose[2] - isam.pose[2])) < 0.01
     np.testing.assert_allclose(np.diag(ekf.cov), np.diag(isam.cov), rtol=0.25)
-    # The two gtsam smoothers hold the same graph inside the lag; they relinearise along
-    # different paths, which leaves them within a millimetre.
-    np.testing.assert_allclose(isam.pose, lag.pose, atol=1e-3)
-    np.testing.assert_allclose(isam.cov, lag.cov, rtol=0.02)
+    # The fixed-lag smoother holds the same factors but freezes the linearisation point of the
+    # poses it marginalises (older than its 6 s lag): within 1 cm of full iSAM2.
+    np.testing.assert_allclose(isam.pose[:2], lag.pose[:2], atol=0.01)
+    assert abs(se2.wrap_angle(isam.pose[2] - lag.pose[2])) < 0.005
+    np.testing.assert_allclose(np.diag(isam.cov), np.diag(lag.cov), rtol=0.05)
 
 
 def test_isam2_matches_batch_levenberg_marquardt():
