@@ -51,7 +51,12 @@ def rot2(yaw: float) -> np.ndarray:
 
 
 def compose(a, b) -> np.ndarray:
-    """a * b: apply increment b (expressed in frame a) to pose a."""
+    """a * b: apply increment b (expressed in frame a) to pose a. Either may be a (..., 3) array."""
+    if np.ndim(a) > 1 or np.ndim(b) > 1:
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+        return np.stack([a[..., 0] + c * b[..., 0] - s * b[..., 1], a[..., 1] + s * b[..., 0] + c * b[..., 1],
+                         wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
     ax, ay, ath = float(a[0]), float(a[1]), float(a[2])
     c, s = math.cos(ath), math.sin(ath)
     return np.array([ax + c * b[0] - s * b[1], ay + s * b[0] + c * b[1], wrap_angle(ath + b[2])])
@@ -65,7 +70,12 @@ def inverse(a) -> np.ndarray:
 
 
 def between(a, b) -> np.ndarray:
-    """inverse(a) * b: pose b expressed in the frame of pose a."""
+    """inverse(a) * b: pose b expressed in the frame of pose a. Either may be a (..., 3) array."""
+    if np.ndim(a) > 1 or np.ndim(b) > 1:
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+        dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+        return np.stack([c * dx + s * dy, -s * dx + c * dy, wrap_angle(b[..., 2] - a[..., 2])], axis=-1)
     dx, dy = float(b[0]) - float(a[0]), float(b[1]) - float(a[1])
     c, s = math.cos(a[2]), math.sin(a[2])
     return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(float(b[2]) - float(a[2]))])

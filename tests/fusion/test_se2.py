@@ -306,3 +306,16 @@ def test_between_jacobians_finite_difference(a: np.ndarray, b: np.ndarray) -> No
     assert ja.shape == (3, 3) and jb.shape == (3, 3)
     np.testing.assert_allclose(ja, central_difference(lambda x: se2.between(x, b), a), atol=FD_ATOL)
     np.testing.assert_allclose(jb, central_difference(lambda x: se2.between(a, x), b), atol=FD_ATOL)
+
+
+def test_compose_and_between_broadcast_over_pose_arrays():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-3, 3, (5, 3))
+    b = rng.uniform(-3, 3, (5, 3))
+    batch_c = se2.compose(a, b)
+    batch_b = se2.between(a, b)
+    for i in range(5):
+        np.testing.assert_allclose(batch_c[i], se2.compose(a[i], b[i]), atol=1e-12)
+        np.testing.assert_allclose(batch_b[i], se2.between(a[i], b[i]), atol=1e-12)
+    # One pose against many increments.
+    np.testing.assert_allclose(se2.compose(a[0], b)[3], se2.compose(a[0], b[3]), atol=1e-12)
