@@ -1,0 +1,159 @@
+"""Run PointGoal episodes and print Success, SPL, SoftSPL and distance to goal per localization mode.
+
+Examples:
+  python sims/run.py                                  # a few val episodes, oracle / blind / wheel_imu
+  python sims/run.py --episodes 20 --workers 2 --localization oracle wheel_imu
+  python sims/run.py --drop imu --out runs/no_imu
+
+Writes DIR/results.json (per-episode measures and the per-mode means) and one top-down PNG per
+episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --workers.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+if __package__ in (None, ""):
+    # Run as a script: put the repository root first and this folder out of the path, so that
+    # sims/*.py modules are imported as `sims.*` and never shadow other modules.
+    _here = os.path.dirname(os.path.abspath(__file__))
+    sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
+    sys.path.insert(0, os.path.dirname(_here))
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import multiprocessing as mp  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from sims.localization import LocalizationMode  # noqa: E402
+from sims.types import Split  # noqa: E402
+
+AVAILABLE_MODES = [LocalizationMode.ORACLE, LocalizationMode.BLIND, LocalizationMode.WHEEL_IMU]
+DEFAULT_MODES = ["oracle", "blind", "wheel_imu"]
+COLUMNS = [("success", "S"), ("spl", "SPL"), ("soft_spl", "SoftSPL"), ("distance_to_goal", "d_g m"),
+           ("collisions", "coll."), ("ate", "ATE m"), ("goal_error", "goal err m")]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sims/run.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=4, help="episodes per mode (default 4)")
+    ap.add_argument("--split", choices=[s.value for s in Split], default="val",
+                    help="scene split the episodes come from (default val)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the fixed episode list (default 0)")
+    ap.add_argument("--localization", nargs="+", default=DEFAULT_MODES, metavar="MODE",
+                    help=f"one or more of {', '.join(m.value for m in AVAILABLE_MODES)} (default: all)")
+    ap.add_argument("--drop", default="", metavar="LIST",
+                    help="modalities localization loses for the whole episode, comma-separated: "
+                         "rgb, depth, imu, wheel (the policy's depth map is never affected)")
+    ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
+    ap.add_argument("--out", default="runs/latest", help="output folder (default runs/latest)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the per-episode PNGs")
+    return ap
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from sims.runner import parse_drop
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    if args.workers < 1:
+        ap.error("--workers must be >= 1")
+    if not 1 <= args.max_steps <= 500:
+        ap.error("--max-steps must be in 1..500 (Habitat's limit is 500)")
+    modes = []
+    for name in args.localization:
+        try:
+            mode = LocalizationMode(name)
+        except ValueError:
+            ap.error(f"--localization: unknown mode {name!r}; choose from "
+                     f"{', '.join(m.value for m in AVAILABLE_MODES)}")
+        if mode not in AVAILABLE_MODES:
+            ap.error(f"--localization: mode {name!r} needs the VO model, which this build does not have")
+        if mode not in modes:
+            modes.append(mode)
+    args.modes = modes
+    try:
+        args.drop_set = parse_drop(args.drop)
+    except ValueError as e:
+        ap.error(f"--{e}")
+    return args
+
+
+def format_table(summary: dict[str, dict[str, float]]) -> str:
+    head = "| mode | episodes | " + " | ".join(c for _, c in COLUMNS) + " |"
+    sep = "|---|---:|" + "---:|" * len(COLUMNS)
+    lines = [head, sep]
+    for mode, row in summary.items():
+        cells = " | ".join(f"{row[k]:.3f}" if k != "collisions" else f"{row[k]:.1f}" for k, _ in COLUMNS)
+        lines.append(f"| {mode} | {int(row['episodes'])} | {cells} |")
+    return "\n".join(lines)
+
+
+def summarize(results) -> dict[str, dict[str, float]]:
+    from sims.measures import aggregate
+
+    out: dict[str, dict[str, float]] = {}
+    for mode in dict.fromkeys(r.mode for r in results):
+        rows = [r for r in results if r.mode == mode]
+        agg = aggregate([r.metrics for r in rows])
+        agg["ate"] = float(sum(r.ate for r in rows) / len(rows))
+        agg["goal_error"] = float(sum(r.goal_error for r in rows) / len(rows))
+        out[mode] = agg
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from tqdm import tqdm
+
+    from sims.config import SimConfig
+    from sims.episodes import episode_list
+    from sims.runner import run_task
+    from sims.scene import scene_geometry
+
+    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
+    config = SimConfig()
+    tasks = [(ep, mode, args.drop_set, config, None, args.max_steps) for mode in args.modes for ep in episodes]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    results = []
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    if args.workers == 1:
+        for task in tasks:
+            results.append(run_task(task))
+            bar.update()
+    else:
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            for r in pool.imap(run_task, tasks):
+                results.append(r)
+                bar.update()
+    bar.close()
+    summary = summarize(results)
+    report = {"split": args.split, "seed": args.seed, "episodes": args.episodes, "drop": sorted(args.drop),
+              "max_steps": args.max_steps, "summary": summary, "episodes_detail": [r.summary() for r in results],
+              "wall_time_s": time.perf_counter() - start}
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(report, indent=2))
+    os.replace(tmp, out / "results.json")
+    if not args.no_plots:
+        from sims.plots import plot_episode
+
+        for r in results:
+            (out / r.mode).mkdir(exist_ok=True)
+            plot_episode(out / r.mode / f"episode_{r.episode_id:04d}.png", scene_geometry(r.scene_seed)[1], r)
+    drop = f", drop {args.drop}" if args.drop else ""
+    print(f"\n{args.episodes} {args.split} episodes (seed {args.seed}{drop}), {report['wall_time_s']:.0f} s\n")
+    print(format_table(summary))
+    print(f"\nwrote {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,216 @@
+"""Running PointGoal episodes: one episode with one localization mode is a pure function of its
+inputs (`run_episode`), so a process pool gives the same results as a single process.
+
+Frames: true poses are in the scene's map frame; estimated poses are in the episode's start frame
+(the body frame at reset) and are mapped to the map frame, through the true start pose, only to
+draw and score them. The policy never sees the true pose or map, except in ORACLE mode where the
+localizer reads the true pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from typing import Iterable
+
+import numpy as np
+from scipy import ndimage
+
+from fusion import se2
+from sims.config import SimConfig
+from sims.episodes import geodesic_distance_map, sample_distance_map
+from sims.localization import LocalizationMode, Localizer, make_localizer
+from sims.measures import MAX_EPISODE_STEPS, EpisodeMetrics, TrajectoryRecorder, episode_metrics
+from sims.policy import MapPlanPolicy, PolicyConfig
+from sims.types import Action, Episode, Observation, OccupancyGrid, StepResult
+
+__all__ = ["Modality", "parse_drop", "EpisodeResult", "run_episode", "drop_inputs", "GeodesicField"]
+
+
+class Modality(str, Enum):
+    """Inputs that `--drop` can take away from localization (never from the policy's mapping)."""
+
+    RGB = "rgb"
+    DEPTH = "depth"
+    IMU = "imu"
+    WHEEL = "wheel"
+
+
+def parse_drop(text: str | Iterable[str] | None) -> frozenset[Modality]:
+    """'rgb,depth' -> {RGB, DEPTH}; raises ValueError naming the unknown modality."""
+    if text is None or text == "" or text == "none":
+        return frozenset()
+    items = text.split(",") if isinstance(text, str) else list(text)
+    out = set()
+    for item in items:
+        item = str(item).strip().lower()
+        if not item:
+            continue
+        try:
+            out.add(Modality(item))
+        except ValueError:
+            choices = ", ".join(m.value for m in Modality)
+            raise ValueError(f"drop: unknown modality {item!r}; choose from {choices}") from None
+    return frozenset(out)
+
+
+def drop_inputs(step: StepResult, drop: frozenset[Modality]) -> StepResult:
+    """A copy of `step` as localization sees it with the `drop`ped modalities gone: images become
+    empty (0 x 0) arrays, IMU samples empty, the wheel reading NaN (which localizers skip)."""
+    if not drop:
+        return step
+    obs = step.obs
+    rgb = obs.rgb[:0, :0] if Modality.RGB in drop else obs.rgb
+    depth = obs.depth[:0, :0] if Modality.DEPTH in drop else obs.depth
+    imu = step.imu
+    if Modality.IMU in drop:
+        imu = type(imu)(t=imu.t[:0], gyro_z=imu.gyro_z[:0], accel_xy=imu.accel_xy[:0])
+    wheel = step.wheel
+    if Modality.WHEEL in drop:
+        wheel = type(wheel)(t0=wheel.t0, t1=wheel.t1, distance=math.nan, dyaw=math.nan)
+    return StepResult(obs=Observation(t=obs.t, rgb=rgb, depth=depth), t0=step.t0, t1=step.t1,
+                      action=step.action, collided=step.collided, true_delta=step.true_delta,
+                      imu=imu, wheel=wheel, info=step.info)
+
+
+class GeodesicField:
+    """Geodesic distance to one goal over an inflated grid, defined everywhere: a point inside an
+    obstacle or outside the navigable area takes the value of the nearest reachable cell plus the
+    straight distance to it (so d_g stays finite when the robot ends against a wall)."""
+
+    def __init__(self, grid: OccupancyGrid, goal_xy: tuple[float, float]) -> None:
+        self.grid = grid
+        self.dist = geodesic_distance_map(grid, goal_xy)
+        finite = np.isfinite(self.dist)
+        self._nearest = ndimage.distance_transform_edt(~finite, return_distances=False, return_indices=True)
+
+    def __call__(self, xy) -> float:
+        d = sample_distance_map(self.grid, self.dist, (float(xy[0]), float(xy[1])))
+        if math.isfinite(d):
+            return d
+        rows, cols = self.dist.shape
+        r, c = self.grid.world_to_cell(float(xy[0]), float(xy[1]))
+        r, c = min(max(r, 0), rows - 1), min(max(c, 0), cols - 1)
+        nr, nc = int(self._nearest[0][r, c]), int(self._nearest[1][r, c])
+        cx, cy = self.grid.cell_to_world(nr, nc)
+        return float(self.dist[nr, nc]) + math.hypot(float(xy[0]) - cx, float(xy[1]) - cy)
+
+    def shortest_path(self, start_xy, max_len: int = 5000) -> np.ndarray:
+        """(K, 2) world points from start down the distance field to the goal (8-connected)."""
+        d = self.dist
+        r, c = self.grid.world_to_cell(float(start_xy[0]), float(start_xy[1]))
+        rows, cols = d.shape
+        path = [self.grid.cell_to_world(r, c)]
+        for _ in range(max_len):
+            best = (d[r, c], r, c)
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < rows and 0 <= cc < cols and d[rr, cc] < best[0]:
+                        best = (d[rr, cc], rr, cc)
+            if best[1:] == (r, c):
+                break
+            r, c = best[1], best[2]
+            path.append(self.grid.cell_to_world(r, c))
+        return np.array(path)
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one episode in one mode: the Habitat measures, localization errors and paths.
+
+    true_path / est_path: (N+1, 3) poses in the map frame. ate: RMSE of the estimated positions
+    (m); goal_error: |estimated - true| goal in the body frame at the end (m).
+    """
+
+    episode_id: int
+    scene_seed: int
+    mode: str
+    drop: list[str]
+    metrics: EpisodeMetrics
+    ate: float
+    goal_error: float
+    true_path: np.ndarray
+    est_path: np.ndarray
+    shortest_path: np.ndarray
+    start: tuple[float, float, float]
+    goal: tuple[float, float]
+    collisions_at: list[int] = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """JSON-ready: everything but the paths."""
+        return {"episode_id": self.episode_id, "scene_seed": self.scene_seed, "mode": self.mode,
+                "drop": self.drop, **asdict(self.metrics), "ate": self.ate, "goal_error": self.goal_error}
+
+
+def _make_localizer(mode: LocalizationMode, env) -> Localizer:
+    if mode == LocalizationMode.ORACLE:
+        return make_localizer(mode, true_pose=lambda: env.true_pose)
+    return make_localizer(mode)
+
+
+def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[Modality] = frozenset(),
+                policy_config: PolicyConfig | None = None, max_steps: int = MAX_EPISODE_STEPS) -> EpisodeResult:
+    """Run one episode to STOP or `max_steps` in `env` (a `PointNavEnv`) and score it."""
+    obs = env.reset(episode)
+    start = np.asarray(episode.start, dtype=float)
+    goal_start = se2.inverse_transform_point(start, episode.goal)  # the PointGoal reading at reset
+    localizer = _make_localizer(mode, env)
+    localizer.reset(goal_start)
+    policy = MapPlanPolicy(env.camera, policy_config)
+    policy.reset(goal_start)
+    field_ = GeodesicField(env.scene.inflated, episode.goal)
+    recorder = TrajectoryRecorder(start[:2], field_(start[:2]), shortest_path_length=episode.geodesic_distance)
+    true_path, est_path = [start.copy()], [se2.compose(start, localizer.pose())]
+    collided = False
+    collisions_at = []
+    for k in range(max_steps):
+        action = policy.act(obs, localizer.pose(), localizer.goal(), collided)
+        step = env.step(action)
+        pose = env.true_pose
+        recorder.add_step(pose[:2], field_(pose[:2]), step.collided, action == Action.STOP)
+        true_path.append(pose.copy())
+        if action == Action.STOP:
+            est_path.append(est_path[-1])
+            break
+        localizer.update(drop_inputs(step, drop), obs)
+        est_path.append(se2.compose(start, localizer.pose()))
+        collided = step.collided
+        if collided:
+            collisions_at.append(k)
+        obs = step.obs
+    true_path, est_path = np.array(true_path), np.array(est_path)
+    err = est_path[:, :2] - true_path[:, :2]
+    goal_true = se2.inverse_transform_point(true_path[-1], episode.goal)
+    goal_est = se2.inverse_transform_point(est_path[-1], episode.goal) if mode == LocalizationMode.ORACLE \
+        else np.asarray(localizer.goal())
+    return EpisodeResult(
+        episode_id=episode.episode_id, scene_seed=episode.scene_seed, mode=mode.value,
+        drop=sorted(m.value for m in drop), metrics=episode_metrics(recorder.record(), max_steps=max_steps),
+        ate=float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
+        goal_error=float(np.hypot(*(np.asarray(goal_est) - goal_true))),
+        true_path=true_path, est_path=est_path, shortest_path=field_.shortest_path(start[:2]),
+        start=tuple(episode.start), goal=tuple(episode.goal), collisions_at=collisions_at)
+
+
+_ENV = None
+_ENV_CONFIG = None
+
+
+def _process_env(config: SimConfig):
+    """One environment per worker process, reused across its episodes."""
+    global _ENV, _ENV_CONFIG
+    if _ENV is None or _ENV_CONFIG != config:
+        from sims.env import PointNavEnv
+
+        if _ENV is not None:
+            _ENV.close()
+        _ENV, _ENV_CONFIG = PointNavEnv(config), config
+    return _ENV
+
+
+def run_task(task: tuple) -> EpisodeResult:
+    """Pool entry point: (episode, mode, drop, sim_config, policy_config, max_steps)."""
+    episode, mode, drop, sim_config, policy_config, max_steps = task
+    return run_episode(_process_env(sim_config), episode, mode, drop, policy_config, max_steps)

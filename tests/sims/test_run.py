@@ -1,0 +1,87 @@
+"""sims/run.py end to end, and the runner's pieces."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sims.runner import GeodesicField, Modality, drop_inputs, parse_drop
+from sims.types import ImuSamples, Observation, OccupancyGrid, StepResult, WheelReading, Action
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "sims"))
+import run as run_cli  # noqa: E402
+
+sys.path.pop(0)
+
+
+def test_two_short_episodes_end_to_end_and_workers_agree(tmp_path):
+    common = ["--episodes", "2", "--max-steps", "25", "--localization", "oracle", "wheel_imu"]
+    assert run_cli.main(common + ["--out", str(tmp_path / "w1")]) == 0
+    assert run_cli.main(common + ["--workers", "2", "--out", str(tmp_path / "w2"), "--no-plots"]) == 0
+    r1 = json.loads((tmp_path / "w1" / "results.json").read_text())
+    r2 = json.loads((tmp_path / "w2" / "results.json").read_text())
+    assert r1["episodes_detail"] == r2["episodes_detail"]
+    assert set(r1["summary"]) == {"oracle", "wheel_imu"}
+    for row in r1["episodes_detail"]:
+        assert 1 <= row["num_steps"] <= 25
+        assert 0.0 <= row["spl"] <= row["soft_spl"] + 1e-12 or row["success"] == 1.0
+        assert math.isfinite(row["distance_to_goal"])
+    oracle = [r for r in r1["episodes_detail"] if r["mode"] == "oracle"]
+    assert all(r["ate"] < 1e-9 and r["goal_error"] < 1e-9 for r in oracle)
+    pngs = sorted((tmp_path / "w1").glob("*/episode_*.png"))
+    assert len(pngs) == 4 and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+@pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
+                                  ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"]])
+def test_bad_arguments_exit_2(args, tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "error" in proc.stderr
+
+
+def test_help_explains_the_options():
+    proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), "--help"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0
+    for flag in ["--episodes", "--split", "--seed", "--localization", "--drop", "--workers", "--out"]:
+        assert flag in proc.stdout
+
+
+def test_parse_drop():
+    assert parse_drop("rgb,depth") == {Modality.RGB, Modality.DEPTH}
+    assert parse_drop("") == frozenset()
+    with pytest.raises(ValueError, match="lidar"):
+        parse_drop("rgb,lidar")
+
+
+def test_drop_inputs_removes_only_what_is_dropped():
+    obs = Observation(t=1.0, rgb=np.zeros((4, 6, 3), np.uint8), depth=np.ones((4, 6), np.float32))
+    step = StepResult(obs=obs, t0=0.0, t1=1.0, action=Action.FORWARD, collided=False, true_delta=np.zeros(3),
+                      imu=ImuSamples(t=np.arange(3.0), gyro_z=np.zeros(3), accel_xy=np.zeros((3, 2))),
+                      wheel=WheelReading(0.0, 1.0, 0.25, 0.0))
+    d = drop_inputs(step, parse_drop("rgb,wheel"))
+    assert d.obs.rgb.size == 0 and d.obs.depth.shape == (4, 6)
+    assert math.isnan(d.wheel.distance) and len(d.imu.t) == 3
+    assert step.obs.rgb.shape == (4, 6, 3)  # the original is untouched
+
+
+def test_geodesic_field_is_finite_inside_obstacles():
+    occ = np.zeros((40, 40), bool)
+    occ[:, 20] = True
+    occ[35:, 20] = False  # a gap at the top
+    grid = OccupancyGrid(occ, 0.1, (0.0, 0.0))
+    f = GeodesicField(grid, (3.5, 1.0))
+    inside = f((2.05, 1.0))  # in the wall
+    assert math.isfinite(inside)
+    assert f((1.0, 1.0)) > 2.5  # must go around through the gap at y >= 3.5
+    path = f.shortest_path((1.0, 1.0))
+    assert np.hypot(*(path[-1] - np.array([3.5, 1.0]))) < 0.15
