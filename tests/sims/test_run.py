@@ -85,3 +85,20 @@ def test_geodesic_field_is_finite_inside_obstacles():
     assert f((1.0, 1.0)) > 2.5  # must go around through the gap at y >= 3.5
     path = f.shortest_path((1.0, 1.0))
     assert np.hypot(*(path[-1] - np.array([3.5, 1.0]))) < 0.15
+
+
+def test_oracle_reaches_the_goal_in_real_scenes():
+    """The map-and-plan policy with the true pose succeeds on three seeded val episodes."""
+    from sims.config import SimConfig
+    from sims.env import PointNavEnv
+    from sims.episodes import episode_list
+    from sims.localization import LocalizationMode
+    from sims.runner import run_episode
+    from sims.types import Split
+
+    with PointNavEnv(SimConfig()) as env:
+        for ep in episode_list(Split.VAL, 3, seed=1):
+            r = run_episode(env, ep, LocalizationMode.ORACLE)
+            assert r.metrics.success == 1.0, f"episode {ep.episode_id} in scene {ep.scene_seed}"
+            assert r.metrics.distance_to_goal < 0.36
+            assert 0.3 < r.metrics.spl <= 1.0
