@@ -1,0 +1,80 @@
+"""Label-exact augmentations on batch dicts (see ``vo_model.model`` for the keys and units).
+
+- Time swap (Zhao et al. 2021): the pair (t1, t) with the opposite turn has the SE(2) inverse label.
+  Only for turns: the reverse of FORWARD is not an action.
+- Horizontal mirror: flipping the images left-right mirrors the world about the x-z plane:
+  y -> -y, yaw -> -yaw, LEFT <-> RIGHT; a covariance transforms as M C M, M = diag(1, -1, -1).
+All functions return new tensors and leave their inputs unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+
+from . import se2_torch
+
+__all__ = ["swap_pairs", "mirror", "mirror_increment", "OPPOSITE_ACTION"]
+
+# STOP and FORWARD map to themselves, LEFT <-> RIGHT.
+OPPOSITE_ACTION = torch.tensor([0, 1, 3, 2])
+_MIRROR = torch.tensor([1.0, -1.0, -1.0])
+
+
+def swap_pairs(batch: Mapping[str, torch.Tensor], index: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Time-swapped copies of the samples `index`: frames t <-> t1, action LEFT <-> RIGHT,
+    delta -> inverse(delta). IMU: the integrated gyro changes sign; accelerometer statistics are
+    unchanged (acceleration is even under time reversal). Wheel: distance and dyaw change sign."""
+    out: dict[str, torch.Tensor] = {}
+    for key, v in batch.items():
+        if v is None:
+            continue
+        v = v[index]
+        if key.endswith("_t1"):
+            out[key[:-3] + "_t"] = v
+        elif key.endswith("_t"):
+            out[key + "1"] = v
+        elif key == "action":
+            out[key] = OPPOSITE_ACTION.to(v.device)[v.long()].to(v.dtype)
+        elif key == "delta":
+            out[key] = se2_torch.inverse(v)
+        elif key == "imu":
+            out[key] = torch.cat([-v[:, :1], v[:, 1:]], 1)
+        elif key == "wheel":
+            out[key] = -v
+        else:
+            out[key] = v
+    return out
+
+
+def mirror(batch: Mapping[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Mirror the samples where `mask` (B,) bool is true; the others are copied unchanged."""
+    out: dict[str, torch.Tensor] = {}
+    for key, v in batch.items():
+        if v is None:
+            out[key] = v
+            continue
+        m = mask.to(v.device)
+        if key.startswith("rgb_"):  # (B, H, W, 3)
+            out[key] = torch.where(m[:, None, None, None], v.flip(2), v)
+        elif key.startswith("depth_"):  # (B, H, W)
+            out[key] = torch.where(m[:, None, None], v.flip(2), v)
+        elif key == "action":
+            out[key] = torch.where(m, OPPOSITE_ACTION.to(v.device)[v.long()].to(v.dtype), v)
+        elif key == "delta":
+            out[key] = torch.where(m[:, None], v * _MIRROR.to(v), v)
+        elif key == "imu":  # gyro integral and mean lateral acceleration change sign
+            sign = torch.tensor([-1.0, 1.0, -1.0, 1.0, 1.0]).to(v)
+            out[key] = torch.where(m[:, None], v * sign, v)
+        elif key == "wheel":
+            out[key] = torch.where(m[:, None], v * torch.tensor([1.0, -1.0]).to(v), v)
+        else:
+            out[key] = v
+    return out
+
+
+def mirror_increment(mean: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mirror increments (..., 3) and covariances (..., 3, 3): y, yaw -> -y, -yaw."""
+    m = _MIRROR.to(mean)
+    return mean * m, cov * m[:, None] * m[None, :]

@@ -1,0 +1,147 @@
+"""Evaluate a VOT checkpoint: ``python -m vo_model.evaluate --checkpoint PATH --data DIR``.
+
+Per modality subset and per action (FORWARD, LEFT, RIGHT): mean absolute error of dx, dy (cm) and
+dyaw (deg) of the model and of the action prior (the per-action mean motion of the training data,
+stored in the checkpoint, with the per-action std as its covariance), and the calibration of the
+predicted covariance: mean Gaussian NLL (physical units), per-axis fraction of errors within 1 and
+2 sigma (ideal 0.683 / 0.954), the fraction of (dx, dy) errors inside the 1- and 2-sigma ellipse
+(ideal 0.393 / 0.865) and the average NEES (ideal 3).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .checkpoint import load_checkpoint
+from .config import ACTION_NAMES, IMAGE_MODALITIES
+from .data import VODataset
+from .model import VOT
+
+__all__ = ["evaluate", "calibration_metrics", "markdown_table", "main"]
+
+IDEAL = {"frac1": 0.6827, "frac2": 0.9545, "ell1": 1 - math.exp(-0.5), "ell2": 1 - math.exp(-2.0),
+         "nees": 3.0}
+
+
+def calibration_metrics(err: np.ndarray, cov: np.ndarray) -> dict[str, Any]:
+    """Calibration of errors (N, 3) = prediction - truth under covariances (N, 3, 3)."""
+    std = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+    z = np.abs(err) / std
+    nees = np.einsum("ni,ni->n", err, np.linalg.solve(cov, err[..., None])[..., 0])
+    c2 = cov[:, :2, :2]
+    m2 = np.einsum("ni,ni->n", err[:, :2], np.linalg.solve(c2, err[:, :2, None])[..., 0])
+    _, logdet = np.linalg.slogdet(cov)
+    nll = 0.5 * (nees + logdet + 3 * math.log(2 * math.pi))
+    return {"nll": float(nll.mean()), "frac1": (z <= 1).mean(0).tolist(),
+            "frac2": (z <= 2).mean(0).tolist(), "ell1": float((m2 <= 1).mean()),
+            "ell2": float((m2 <= 4).mean()), "nees": float(nees.mean())}
+
+
+def _mae(err: np.ndarray) -> list[float]:
+    a = np.abs(err).mean(0)
+    return [100 * float(a[0]), 100 * float(a[1]), math.degrees(float(a[2]))]
+
+
+@torch.no_grad()
+def predict_all(model: VOT, data: VODataset, modalities: Sequence[str], batch_size: int = 256,
+                device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+    """Means (N, 3) and covariances (N, 3, 3) of `model` on `data` with `modalities`."""
+    model.eval().to(device)
+    means, covs = [], []
+    for s in range(0, len(data), batch_size):
+        b = data.batch(np.arange(s, min(len(data), s + batch_size)), device)
+        out = model(b, modalities, allow_action_only=not modalities)
+        means.append(out.mean.double().cpu().numpy())
+        covs.append(out.cov.double().cpu().numpy())
+    return np.concatenate(means), np.concatenate(covs)
+
+
+def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | None = None,
+             batch_size: int = 256, device: str = "cpu") -> dict[str, Any]:
+    """Metrics per modality subset ("rgb", "depth", "rgb+depth", ...) and action, plus the prior."""
+    if subsets is None:
+        img = [m for m in model.config.modalities if m in IMAGE_MODALITIES]
+        subsets = [(m,) for m in img] + ([tuple(img)] if len(img) > 1 else [])
+    delta = data.arrays["delta"].astype(np.float64)
+    action = data.arrays["action"]
+    mu = model.target_mean.double().cpu().numpy()[action]
+    sd = model.target_std.double().cpu().numpy()[action]
+    prior_cov = np.einsum("ni,ij->nij", sd ** 2, np.eye(3))
+    res: dict[str, Any] = {"samples": len(data), "ideal": IDEAL, "subsets": {}}
+    prior_err = mu - delta
+    for sub in subsets:
+        mean, cov = predict_all(model, data, tuple(sub), batch_size, device)
+        err = mean - delta
+        err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
+        per: dict[str, Any] = {}
+        for a in (1, 2, 3):
+            sel = action == a
+            if not sel.any():
+                continue
+            per[ACTION_NAMES[a]] = {
+                "n": int(sel.sum()), "mae": _mae(err[sel]), "prior_mae": _mae(prior_err[sel]),
+                **calibration_metrics(err[sel], cov[sel]),
+                "prior_nll": calibration_metrics(prior_err[sel], prior_cov[sel])["nll"]}
+        res["subsets"]["+".join(sub)] = {"per_action": per, "all": calibration_metrics(err, cov)}
+    return res
+
+
+def markdown_table(res: dict[str, Any]) -> str:
+    """The results of `evaluate` as a Markdown table."""
+    lines = ["| modalities | action | n | MAE dx / dy cm, dyaw deg | prior MAE | NLL (prior) | "
+             "1-sigma x/y/yaw | 2-sigma x/y/yaw | ellipse 1/2-sigma | NEES |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for sub, r in res["subsets"].items():
+        for act, m in r["per_action"].items():
+            f1 = "/".join(f"{v:.2f}" for v in m["frac1"])
+            f2 = "/".join(f"{v:.2f}" for v in m["frac2"])
+            lines.append(
+                f"| {sub} | {act} | {m['n']} | {' / '.join(f'{v:.2f}' for v in m['mae'])} | "
+                f"{' / '.join(f'{v:.2f}' for v in m['prior_mae'])} | {m['nll']:.2f} "
+                f"({m['prior_nll']:.2f}) | {f1} | {f2} | {m['ell1']:.2f} / {m['ell2']:.2f} | "
+                f"{m['nees']:.2f} |")
+    i = res["ideal"]
+    lines.append(f"\nIdeal: 1-sigma {i['frac1']:.2f}, 2-sigma {i['frac2']:.2f}, ellipse "
+                 f"{i['ell1']:.2f} / {i['ell2']:.2f}, NEES {i['nees']:.0f}. "
+                 f"{res['samples']} samples.")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m vo_model.evaluate", description=__doc__.split("\n")[0])
+    ap.add_argument("--checkpoint", required=True, help="checkpoint path (with or without suffix)")
+    ap.add_argument("--data", nargs="+", required=True)
+    ap.add_argument("--modalities", default=None,
+                    help="rgb,depth (both together) | rgb | depth | ...; default: each image "
+                         "modality alone and all together")
+    ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--batch-size", type=int, default=256)
+    ap.add_argument("--limit", type=int, default=None)
+    args = ap.parse_args(argv)
+    model, _ = load_checkpoint(args.checkpoint, map_location=args.device)
+    data = VODataset.load(args.data, model.config.frame_width, model.config.frame_height,
+                          limit=args.limit)
+    subsets = None if args.modalities is None else [tuple(args.modalities.split(","))]
+    try:
+        res = evaluate(model, data, subsets, args.batch_size, args.device)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(markdown_table(res))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

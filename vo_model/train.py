@@ -1,0 +1,373 @@
+"""Train the VOT: ``python -m vo_model.train --data DIR --out DIR [--config tiny] ...``.
+
+AdamW with linear warm-up then cosine decay (per optimisation step), grad-norm clip 1.0, bf16
+autocast on CUDA, per-batch modality subsets drawn from a multinomial (modality invariance),
+horizontal mirrors and time-swapped turn pairs with the inverse-consistency loss (geometric
+invariance). Randomness is a function of (seed, epoch) for the sample order and (seed, step) for
+the per-step draws, so a resumed run continues exactly where it stopped. ``OUT/last.*`` is the
+resumable checkpoint (written atomically at every epoch end and at a stop), ``OUT/best.*`` the
+model with the lowest validation loss, ``OUT/log.csv`` the losses per epoch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .augment import mirror, swap_pairs
+from .checkpoint import checkpoint_paths, load_training_state, save_checkpoint
+from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
+from .data import VODataset
+from .losses import LossWeights, gaussian_nll, invariance_loss, l2_loss, normalize_target
+from .model import VOT
+
+__all__ = ["TrainConfig", "compute_loss", "draw_modalities", "train", "main", "lr_at"]
+
+PAPER_MODALITY_PROBS = {"rgb": 0.2, "depth": 0.3, "rgb+depth": 0.5}
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation settings (JSON-serialisable)."""
+
+    epochs: int = 10
+    batch_size: int = 64
+    lr: float = 2e-4
+    weight_decay: float = 0.05
+    warmup_frac: float = 0.05  # fraction of all steps spent in the linear warm-up
+    clip: float = 1.0
+    seed: int = 0
+    modality_probs: dict[str, float] = field(default_factory=lambda: dict(PAPER_MODALITY_PROBS))
+    vector_prob: float = 0.5  # each vector modality (imu, wheel) of the model is present w.p. this
+    invariance: bool = True  # time-swapped turn pairs + inverse-consistency loss
+    mirror: bool = True  # horizontal mirror of half of the samples
+    norm_batches: int = 50  # batches that set the input normalisation before training
+    time_budget_min: float | None = None
+    device: str = "cpu"
+    val_batch_size: int = 256
+    loss: dict[str, Any] = field(default_factory=lambda: asdict(LossWeights()))
+
+    def weights(self) -> LossWeights:
+        d = dict(self.loss)
+        d["axis"] = tuple(d["axis"])
+        return LossWeights(**d)
+
+
+def lr_at(step: int, total: int, base: float, warmup_frac: float) -> float:
+    """Linear warm-up over the first `warmup_frac` of `total` steps, then cosine to 0."""
+    warm = max(1, int(round(warmup_frac * total)))
+    if step < warm:
+        return base * (step + 1) / warm
+    p = min(1.0, (step - warm) / max(1, total - warm))
+    return base * 0.5 * (1.0 + math.cos(math.pi * p))
+
+
+def draw_modalities(rng: np.random.Generator, config: VOConfig, probs: Mapping[str, float],
+                    vector_prob: float) -> tuple[str, ...]:
+    """One modality subset for a batch: an image subset from `probs` (keys like "rgb",
+    "depth", "rgb+depth"; subsets with a modality the model lacks are dropped), plus each vector
+    modality of the model independently with probability `vector_prob`."""
+    options = [(tuple(k.split("+")), p) for k, p in probs.items()
+               if p > 0 and all(m in config.modalities for m in k.split("+"))]
+    mods: list[str] = []
+    if options:
+        p = np.array([o[1] for o in options], float)
+        mods += list(options[int(rng.choice(len(options), p=p / p.sum()))][0])
+    mods += [m for m in VECTOR_MODALITIES if m in config.modalities and rng.random() < vector_prob]
+    if not mods:  # never an empty set: fall back to every image modality of the model
+        mods = [m for m in config.modalities if m in IMAGE_MODALITIES] or list(config.modalities)
+    return tuple(mods)
+
+
+def _cat(a: Mapping[str, torch.Tensor], b: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: torch.cat([a[k], b[k]], 0) for k in a if k in b}
+
+
+def compute_loss(model: VOT, batch: Mapping[str, torch.Tensor], modalities: Sequence[str],
+                 weights: LossWeights, invariance: bool = True) -> dict[str, torch.Tensor]:
+    """Loss terms on `batch` (needs "delta"): l2, nll, inv (inverse consistency of time-swapped
+    turn pairs, in units of the turn target std) and their weighted sum "loss"."""
+    action = batch["action"].long()
+    n = action.shape[0]
+    turn_idx = torch.nonzero((action == 2) | (action == 3)).squeeze(1)
+    full: Mapping[str, torch.Tensor] = batch
+    if invariance and turn_idx.numel():
+        full = _cat(batch, swap_pairs(batch, turn_idx))
+    out = model(full, modalities)
+    with torch.autocast(device_type=out.mean.device.type, enabled=False):
+        return _loss_terms(model, out, full, n, turn_idx, weights, invariance)
+
+
+def _loss_terms(model: VOT, out, full: Mapping[str, torch.Tensor], n: int,
+                turn_idx: torch.Tensor, weights: LossWeights, invariance: bool
+                ) -> dict[str, torch.Tensor]:
+    delta, act = full["delta"].float(), full["action"].long()
+    z = normalize_target(model, delta, act)
+    l2 = l2_loss(out, delta, z, weights.axis, weights.l2_units)
+    nll = gaussian_nll(out.residual, out.chol_norm, z, weights.beta)
+    inv = torch.zeros((), device=l2.device)
+    if invariance and turn_idx.numel():
+        l_rot, l_pos = invariance_loss(out.mean[turn_idx], out.mean[n:])
+        s = model.target_std[2:4]
+        inv = l_rot / (s[:, 2] ** 2).mean() + l_pos / (s[:, :2] ** 2).mean()
+    loss = weights.l2 * l2 + weights.nll * nll + weights.invariance * inv
+    return {"loss": loss, "l2": l2.detach(), "nll": nll.detach(), "inv": inv.detach()}
+
+
+@torch.no_grad()
+def validate(model: VOT, data: VODataset, tcfg: TrainConfig) -> dict[str, float]:
+    """Validation losses and mean absolute errors with every image modality of the model."""
+    model.eval()
+    mods = tuple(m for m in model.config.modalities if m in IMAGE_MODALITIES) or None
+    w = tcfg.weights()
+    sums = {"l2": 0.0, "nll": 0.0, "ae_dx": 0.0, "ae_dy": 0.0, "ae_dyaw": 0.0}
+    n = len(data)
+    for s in range(0, n, tcfg.val_batch_size):
+        b = data.batch(np.arange(s, min(n, s + tcfg.val_batch_size)), tcfg.device)
+        with _autocast(tcfg.device):
+            out = model(b, mods)
+        z = normalize_target(model, b["delta"], b["action"])
+        k = b["action"].shape[0]
+        sums["l2"] += float(l2_loss(out, b["delta"], z, w.axis, w.l2_units)) * k
+        sums["nll"] += float(gaussian_nll(out.residual, out.chol_norm, z, 0.0)) * k
+        ae = (out.mean - b["delta"]).abs().sum(0)
+        sums["ae_dx"] += float(ae[0])
+        sums["ae_dy"] += float(ae[1])
+        sums["ae_dyaw"] += float(ae[2])
+    model.train()
+    res = {"val_l2": sums["l2"] / n, "val_nll": sums["nll"] / n,
+           "val_mae_dx_cm": 100 * sums["ae_dx"] / n, "val_mae_dy_cm": 100 * sums["ae_dy"] / n,
+           "val_mae_dyaw_deg": math.degrees(sums["ae_dyaw"] / n)}
+    res["val_loss"] = w.l2 * res["val_l2"] + w.nll * res["val_nll"]
+    return res
+
+
+def _autocast(device: str):
+    if str(device).startswith("cuda"):
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return torch.autocast("cpu", enabled=False)
+
+
+LOG_FIELDS = ["epoch", "step", "lr", "train_loss", "train_l2", "train_nll", "train_inv", "val_loss",
+              "val_l2", "val_nll", "val_mae_dx_cm", "val_mae_dy_cm", "val_mae_dyaw_deg",
+              "elapsed_s", "stopped"]
+
+
+def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: str | os.PathLike,
+          tcfg: TrainConfig, resume: bool = False, progress: bool = True,
+          metadata: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run (or resume) training; returns a summary (epochs done, best validation loss, stop)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start_time = time.monotonic()
+    device = torch.device(tcfg.device)
+    torch.manual_seed(tcfg.seed)
+    model.to(device)
+    n = len(train_data)
+    bsz = min(tcfg.batch_size, n)
+    steps_per_epoch = max(1, n // bsz)
+    total_steps = steps_per_epoch * tcfg.epochs
+    opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
+    state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "best_val": None,
+             "elapsed_s": 0.0}
+    last = out / "last"
+    if resume:
+        if not checkpoint_paths(last)[0].is_file():
+            raise ValueError(f"--resume: no checkpoint {checkpoint_paths(last)[0]}")
+        state.update(load_training_state(last, model, opt))
+        model.to(device)
+    else:
+        mean, std = train_data.target_stats()
+        model.set_target_stats(torch.from_numpy(mean), torch.from_numpy(std))
+        order = np.random.default_rng([tcfg.seed, 7]).permutation(n)
+        for i in range(min(tcfg.norm_batches, steps_per_epoch)):
+            model.update_normalization(train_data.batch(order[i * bsz:(i + 1) * bsz], device))
+    weights = tcfg.weights()
+    budget_s = None if tcfg.time_budget_min is None else 60.0 * tcfg.time_budget_min
+    log_path = out / "log.csv"
+    new_log = not log_path.is_file() or not resume
+    meta = {"train_config": asdict(tcfg), **(metadata or {})}
+
+    def save(path: Path, with_state: bool, extra: dict[str, Any] | None = None) -> None:
+        ts = dict(state, elapsed_s=state["elapsed_s"] + time.monotonic() - start_time)
+        save_checkpoint(path, model, metadata={**meta, **(extra or {}), "train_state": ts},
+                        optimizer=opt if with_state else None,
+                        train_state=ts if with_state else None)
+
+    with open(log_path, "w" if new_log else "a", newline="") as logf:
+        writer = csv.DictWriter(logf, fieldnames=LOG_FIELDS)
+        if new_log:
+            writer.writeheader()
+        stopped = False
+        model.train()
+        while state["epoch"] < tcfg.epochs and not stopped:
+            epoch = state["epoch"]
+            perm = np.random.default_rng([tcfg.seed, epoch]).permutation(n)
+            sums = {"loss": 0.0, "l2": 0.0, "nll": 0.0, "inv": 0.0}
+            count = 0
+            bar = None
+            if progress:
+                from tqdm import tqdm
+                bar = tqdm(total=steps_per_epoch, initial=state["step_in_epoch"],
+                           desc=f"epoch {epoch + 1}/{tcfg.epochs}", unit="batch", leave=False,
+                           file=sys.stderr)
+            for s in range(state["step_in_epoch"], steps_per_epoch):
+                gstep = epoch * steps_per_epoch + s
+                rng = np.random.default_rng([tcfg.seed, 1, gstep])
+                mods = draw_modalities(rng, model.config, tcfg.modality_probs, tcfg.vector_prob)
+                batch = train_data.batch(perm[s * bsz:(s + 1) * bsz], device)
+                if tcfg.mirror:
+                    batch = mirror(batch, torch.from_numpy(rng.random(bsz) < 0.5).to(device))
+                lr = lr_at(gstep, total_steps, tcfg.lr, tcfg.warmup_frac)
+                for g in opt.param_groups:
+                    g["lr"] = lr
+                with _autocast(tcfg.device):
+                    terms = compute_loss(model, batch, mods, weights, tcfg.invariance)
+                opt.zero_grad(set_to_none=True)
+                terms["loss"].backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.clip)
+                opt.step()
+                for k in sums:
+                    sums[k] += float(terms[k].detach())
+                count += 1
+                state.update(step_in_epoch=s + 1, global_step=gstep + 1)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{sums['loss'] / count:.3f}", lr=f"{lr:.1e}")
+                if budget_s is not None and time.monotonic() - start_time >= budget_s:
+                    stopped = True
+                    break
+            if bar is not None:
+                bar.close()
+            row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
+                                   "lr": f"{lr_at(max(0, state['global_step'] - 1), total_steps, tcfg.lr, tcfg.warmup_frac):.3e}",
+                                   "stopped": int(stopped)}
+            row.update({f"train_{k}": f"{v / max(count, 1):.5f}" for k, v in sums.items()})
+            if not stopped:
+                state.update(epoch=epoch + 1, step_in_epoch=0)
+                if val_data is not None and len(val_data):
+                    v = validate(model, val_data, tcfg)
+                    row.update({k: f"{x:.5f}" for k, x in v.items()})
+                    if state["best_val"] is None or v["val_loss"] < state["best_val"]:
+                        state["best_val"] = v["val_loss"]
+                        save(out / "best", with_state=False, extra={"val": v})
+                    if progress:
+                        print(f"epoch {epoch + 1}: train {sums['loss'] / max(count, 1):.4f} val "
+                              f"{v['val_loss']:.4f} MAE dx {v['val_mae_dx_cm']:.2f} cm dy "
+                              f"{v['val_mae_dy_cm']:.2f} cm dyaw {v['val_mae_dyaw_deg']:.2f} deg",
+                              file=sys.stderr)
+                elif state["best_val"] is None:
+                    save(out / "best", with_state=False)
+            elapsed = state["elapsed_s"] + time.monotonic() - start_time
+            row["elapsed_s"] = f"{elapsed:.1f}"
+            writer.writerow(row)
+            logf.flush()
+            save(last, with_state=True)
+    return {"epochs_done": state["epoch"], "global_step": state["global_step"],
+            "best_val": state["best_val"], "stopped_by_budget": stopped,
+            "steps_per_epoch": steps_per_epoch}
+
+
+def _parse_probs(text: str) -> dict[str, float]:
+    out = {}
+    for part in text.split(","):
+        k, _, v = part.partition(":")
+        if not v:
+            raise argparse.ArgumentTypeError(f"modality probs: expected name:prob, got {part!r}")
+        out["+".join(sorted(k.strip().split("+"), key=("rgb", "depth", "imu", "wheel").index))] = float(v)
+    return out
+
+
+def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    import json
+    out: dict[str, Any] = {}
+    for it in items:
+        k, _, v = it.partition("=")
+        try:
+            out[k] = json.loads(v)
+        except json.JSONDecodeError:
+            out[k] = v
+        if k == "modalities" and isinstance(out[k], str):
+            out[k] = out[k].split(",")
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m vo_model.train", description=__doc__.split("\n")[0])
+    ap.add_argument("--data", nargs="+", required=True, help="training collection dir(s)")
+    ap.add_argument("--val-data", nargs="+", default=None,
+                    help="validation collection dir(s); default: hold out 10%% of the scenes")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--config", default="tiny", choices=CONFIG_NAMES)
+    ap.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                    help="VOConfig overrides, e.g. prealign=false modalities=rgb,depth,imu")
+    ap.add_argument("--epochs", type=int, default=10)
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--weight-decay", type=float, default=0.05)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--time-budget", type=float, default=None, metavar="MIN",
+                    help="stop cleanly (checkpoint saved, resumable) after MIN minutes of this run")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-invariance", action="store_true", help="no time-swapped pairs / loss")
+    ap.add_argument("--no-mirror", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--modality-probs", type=_parse_probs, default=dict(PAPER_MODALITY_PROBS),
+                    help="e.g. rgb:0.2,depth:0.3,rgb+depth:0.5")
+    ap.add_argument("--beta", type=float, default=0.5, help="beta-NLL exponent (0: plain NLL)")
+    ap.add_argument("--nll-weight", type=float, default=1.0)
+    ap.add_argument("--inv-weight", type=float, default=1.0)
+    ap.add_argument("--val-fraction", type=float, default=0.1)
+    ap.add_argument("--pretrained", default=None, help="local ViT / MultiMAE weights")
+    ap.add_argument("--limit", type=int, default=None, help="read at most this many samples")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+
+    torch.manual_seed(args.seed)
+    out = Path(args.out)
+    if args.resume:
+        from .checkpoint import _read
+        _, sidecar, _ = _read(out / "last")
+        config = VOConfig.from_dict(sidecar["config"])
+    else:
+        config = named_config(args.config, **_parse_overrides(args.set))
+    model = VOT(config)
+    if args.pretrained and not args.resume:
+        from .pretrained import load_pretrained
+        rep = load_pretrained(model, args.pretrained)
+        print(f"pretrained: {len(rep['loaded'])} tensors loaded, {len(rep['skipped'])} skipped",
+              file=sys.stderr)
+    w, h = config.frame_width, config.frame_height
+    data = VODataset.load(args.data, w, h, progress=not args.quiet, limit=args.limit)
+    if args.val_data:
+        val = VODataset.load(args.val_data, w, h, progress=not args.quiet)
+    else:
+        data, val = data.split_by_scene(args.val_fraction)
+    loss = asdict(LossWeights(nll=args.nll_weight, beta=args.beta, invariance=args.inv_weight))
+    tcfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+                       weight_decay=args.weight_decay, seed=args.seed,
+                       modality_probs=args.modality_probs, invariance=not args.no_invariance,
+                       mirror=not args.no_mirror, time_budget_min=args.time_budget,
+                       device=args.device, loss=loss)
+    if not args.quiet:
+        print(f"{config.name}: {model.num_parameters() / 1e6:.2f}M parameters, {len(data)} train / "
+              f"{len(val)} val samples", file=sys.stderr)
+    summary = train(model, data, val, out, tcfg, resume=args.resume, progress=not args.quiet,
+                    metadata={"data": [os.path.basename(os.path.normpath(d)) for d in args.data]})
+    print(f"done: {summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
