@@ -9,43 +9,21 @@ a blocked motion stops at the last free pose (refined by bisection inside the bl
 with no sliding along the obstacle. A turning cylinder cannot hit anything, so a blocked LEFT / RIGHT
 still completes its rotation and only its small translation noise is cut short.
 
-Poses are (x, y, yaw) in the map frame (REP-103), metres and radians.
+Poses are (x, y, yaw) in the map frame (REP-103), metres and radians. The SE(2) operations are
+fusion.se2's (re-exported here as compose, relative, wrap_angle).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from fusion.se2 import between as relative
+from fusion.se2 import compose, wrap_angle
 from sims.config import ActuationNoiseConfig, MotionNoise, RobotConfig
 from sims.types import Action
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap angles to (-pi, pi]."""
-    w = np.mod(np.asarray(a, dtype=np.float64) + np.pi, 2.0 * np.pi) - np.pi
-    w = np.where(w == -np.pi, np.pi, w)
-    return float(w) if np.ndim(w) == 0 else w
-
-
-def compose(pose: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """SE(2) product pose * delta for (..., 3) arrays: delta is expressed in the frame of pose."""
-    pose, delta = np.asarray(pose, dtype=np.float64), np.asarray(delta, dtype=np.float64)
-    c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-    x = pose[..., 0] + c * delta[..., 0] - s * delta[..., 1]
-    y = pose[..., 1] + s * delta[..., 0] + c * delta[..., 1]
-    return np.stack([x, y, wrap_angle(pose[..., 2] + delta[..., 2])], axis=-1)
-
-
-def relative(pose0: np.ndarray, pose1: np.ndarray) -> np.ndarray:
-    """SE(2) increment pose0^-1 * pose1: the pose of frame 1 expressed in frame 0."""
-    pose0, pose1 = np.asarray(pose0, dtype=np.float64), np.asarray(pose1, dtype=np.float64)
-    c, s = math.cos(pose0[2]), math.sin(pose0[2])
-    dx, dy = pose1[0] - pose0[0], pose1[1] - pose0[1]
-    return np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(pose1[2] - pose0[2])])
 
 
 def progress(tau: np.ndarray) -> np.ndarray:

@@ -54,6 +54,7 @@ class TrainConfig:
     mirror: bool = True  # horizontal mirror of half of the samples
     norm_batches: int = 50  # batches that set the input normalisation before training
     time_budget_min: float | None = None
+    checkpoint_every_min: float = 5.0  # mid-epoch resumable checkpoints, so a kill loses little
     device: str = "cpu"
     val_batch_size: int = 256
     loss: dict[str, Any] = field(default_factory=lambda: asdict(LossWeights()))
@@ -210,6 +211,7 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
         if new_log:
             writer.writeheader()
         stopped = False
+        last_save = time.monotonic()
         model.train()
         while state["epoch"] < tcfg.epochs and not stopped:
             epoch = state["epoch"]
@@ -248,6 +250,9 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
                 if budget_s is not None and time.monotonic() - start_time >= budget_s:
                     stopped = True
                     break
+                if time.monotonic() - last_save >= 60.0 * tcfg.checkpoint_every_min:
+                    save(last, with_state=True)
+                    last_save = time.monotonic()
             if bar is not None:
                 bar.close()
             row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
