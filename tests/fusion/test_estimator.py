@@ -299,3 +299,23 @@ def test_errors_name_the_source():
 def test_bad_config_is_refused(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         EstimatorConfig(**bad)
+
+
+# -- action prior ------------------------------------------------------------------------------------
+def test_action_prior_alone_moves_by_the_mean_motion():
+    """FORWARD's prior is 0.25 m plus half the LoCoBot noise mean (0.0085 m, 0.021 m, 0.0155 rad)."""
+    est = Estimator(EstimatorConfig(gate_quantile=None, motion_sigma_xy=100.0, motion_sigma_yaw=100.0))
+    est.reset()
+    est.add_action(0.0, 1.0, 1)
+    np.testing.assert_allclose(est.state().pose, [0.2585, 0.021, 0.0155], atol=1e-6)
+    est.add_action(1.0, 2.0, 3)  # RIGHT: the mirror of LEFT
+    assert est.state().pose[2] == pytest.approx(0.0155 - (math.radians(30) + 0.0215), abs=1e-6)
+
+
+def test_action_prior_of_a_blocked_robot_is_refused():
+    """VO says the robot did not move; the FORWARD command's prior disagrees by ~6 sigma: gated."""
+    est = make()
+    est.add_odometry(0.0, 1.0, (0.0, 0.0, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    assert est.add_action(0.0, 1.0, 1) is False
+    assert est.health()["action"].rejected == 1
+    assert abs(est.state().pose[0]) < 1e-3
