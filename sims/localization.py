@@ -198,28 +198,36 @@ class WheelImuLocalizer(Localizer):
         self.skipped = 0
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
+        self._add_imu(step)
+        self._add_wheel(step)
+
+    def _add_imu(self, step: StepResult) -> None:
         imu = step.imu
-        if imu is not None:
-            for t, gz in zip(np.asarray(imu.t, dtype=float).ravel(), np.asarray(imu.gyro_z, dtype=float).ravel()):
-                if math.isfinite(t) and math.isfinite(gz):
-                    self._est.add_imu(float(t), float(gz))
-                else:
-                    self.skipped += 1
-        wheel = step.wheel
-        if wheel is not None:
-            values = (wheel.t0, wheel.t1, wheel.distance, wheel.dyaw)
-            if all(math.isfinite(v) for v in values) and wheel.t1 > wheel.t0:
-                d, th = float(wheel.distance), float(wheel.dyaw)
-                cov = None
-                if step.collided:
-                    c = self._config
-                    sd = c.wheel_distance_slip * abs(d) + c.wheel_sigma_floor
-                    sy = c.wheel_yaw_slip * abs(d) + c.wheel_yaw_scale * abs(th) + c.wheel_sigma_floor
-                    cov = np.diag([sd * sd + d * d / 12.0, sy * sy])
-                    d = 0.5 * d
-                self._est.add_wheel(float(wheel.t0), float(wheel.t1), d, th, cov)
+        if imu is None:
+            return
+        for t, gz in zip(np.asarray(imu.t, dtype=float).ravel(), np.asarray(imu.gyro_z, dtype=float).ravel()):
+            if math.isfinite(t) and math.isfinite(gz):
+                self._est.add_imu(float(t), float(gz))
             else:
                 self.skipped += 1
+
+    def _add_wheel(self, step: StepResult) -> None:
+        wheel = step.wheel
+        if wheel is None:
+            return
+        values = (wheel.t0, wheel.t1, wheel.distance, wheel.dyaw)
+        if not (all(math.isfinite(v) for v in values) and wheel.t1 > wheel.t0):
+            self.skipped += 1
+            return
+        d, th = float(wheel.distance), float(wheel.dyaw)
+        cov = None
+        if step.collided:
+            c = self._config
+            sd = c.wheel_distance_slip * abs(d) + c.wheel_sigma_floor
+            sy = c.wheel_yaw_slip * abs(d) + c.wheel_yaw_scale * abs(th) + c.wheel_sigma_floor
+            cov = np.diag([sd * sd + d * d / 12.0, sy * sy])
+            d = 0.5 * d
+        self._est.add_wheel(float(wheel.t0), float(wheel.t1), d, th, cov)
 
     def pose(self) -> np.ndarray:
         return np.asarray(self._est.state().pose, dtype=float).reshape(3).copy()

@@ -30,7 +30,8 @@ from pathlib import Path  # noqa: E402
 from sims.localization import LocalizationMode  # noqa: E402
 from sims.types import Split  # noqa: E402
 
-AVAILABLE_MODES = [LocalizationMode.ORACLE, LocalizationMode.BLIND, LocalizationMode.WHEEL_IMU]
+AVAILABLE_MODES = list(LocalizationMode)
+VO_MODES = (LocalizationMode.VO, LocalizationMode.FUSED)
 DEFAULT_MODES = ["oracle", "blind", "wheel_imu"]
 COLUMNS = [("success", "S"), ("spl", "SPL"), ("soft_spl", "SoftSPL"), ("distance_to_goal", "d_g m"),
            ("collisions", "coll."), ("ate", "ATE m"), ("goal_error", "goal err m")]
@@ -48,6 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--drop", default="", metavar="LIST",
                     help="modalities localization loses for the whole episode, comma-separated: "
                          "rgb, depth, imu, wheel (the policy's depth map is never affected)")
+    ap.add_argument("--drop-at", type=int, default=0, metavar="K",
+                    help="the dropped modalities fail from step K on (default 0: the whole episode)")
+    ap.add_argument("--backend", choices=["ekf", "isam2", "fixed_lag"], default="ekf",
+                    help="fusion backend of wheel_imu and fused (default ekf)")
+    ap.add_argument("--checkpoint", default=None, metavar="PATH",
+                    help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
     ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
     ap.add_argument("--out", default="runs/latest", help="output folder (default runs/latest)")
@@ -73,11 +80,19 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         except ValueError:
             ap.error(f"--localization: unknown mode {name!r}; choose from "
                      f"{', '.join(m.value for m in AVAILABLE_MODES)}")
-        if mode not in AVAILABLE_MODES:
-            ap.error(f"--localization: mode {name!r} needs the VO model, which this build does not have")
         if mode not in modes:
             modes.append(mode)
     args.modes = modes
+    if args.drop_at < 0:
+        ap.error("--drop-at must be >= 0")
+    if any(m in VO_MODES for m in modes):
+        try:
+            from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
+        except ImportError:
+            ap.error("--localization vo/fused need the VO model: pip install '.[vo]'")
+        tensors, sidecar = checkpoint_paths(args.checkpoint or shipped_checkpoint())
+        if not (tensors.is_file() and sidecar.is_file()):
+            ap.error(f"--checkpoint: no VOT checkpoint at {tensors} (+ {sidecar.name})")
     try:
         args.drop_set = parse_drop(args.drop)
     except ValueError as e:
@@ -119,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
 
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     config = SimConfig()
-    tasks = [(ep, mode, args.drop_set, config, None, args.max_steps) for mode in args.modes for ep in episodes]
+    options = {"drop_at": args.drop_at, "backend": args.backend, "checkpoint": args.checkpoint}
+    tasks = [(ep, mode, args.drop_set, config, None, args.max_steps, options)
+             for mode in args.modes for ep in episodes]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -136,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update()
     bar.close()
     summary = summarize(results)
-    report = {"split": args.split, "seed": args.seed, "episodes": args.episodes, "drop": sorted(args.drop),
+    report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,
+              "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at, "backend": args.backend,
               "max_steps": args.max_steps, "summary": summary, "episodes_detail": [r.summary() for r in results],
               "wall_time_s": time.perf_counter() - start}
     tmp = out / "results.json.tmp"
@@ -148,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in results:
             (out / r.mode).mkdir(exist_ok=True)
             plot_episode(out / r.mode / f"episode_{r.episode_id:04d}.png", scene_geometry(r.scene_seed)[1], r)
-    drop = f", drop {args.drop}" if args.drop else ""
+    drop = f", drop {args.drop} from step {args.drop_at}" if args.drop_set else ""
     print(f"\n{args.episodes} {args.split} episodes (seed {args.seed}{drop}), {report['wall_time_s']:.0f} s\n")
     print(format_table(summary))
     print(f"\nwrote {out / 'results.json'}")

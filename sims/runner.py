@@ -55,21 +55,28 @@ def parse_drop(text: str | Iterable[str] | None) -> frozenset[Modality]:
     return frozenset(out)
 
 
+def drop_inputs_obs(obs: Observation, drop: frozenset[Modality]) -> Observation:
+    """`obs` with the dropped image modalities replaced by empty (0 x 0) arrays."""
+    if Modality.RGB not in drop and Modality.DEPTH not in drop:
+        return obs
+    rgb = obs.rgb[:0, :0] if Modality.RGB in drop else obs.rgb
+    depth = obs.depth[:0, :0] if Modality.DEPTH in drop else obs.depth
+    return Observation(t=obs.t, rgb=rgb, depth=depth)
+
+
 def drop_inputs(step: StepResult, drop: frozenset[Modality]) -> StepResult:
     """A copy of `step` as localization sees it with the `drop`ped modalities gone: images become
     empty (0 x 0) arrays, IMU samples empty, the wheel reading NaN (which localizers skip)."""
     if not drop:
         return step
-    obs = step.obs
-    rgb = obs.rgb[:0, :0] if Modality.RGB in drop else obs.rgb
-    depth = obs.depth[:0, :0] if Modality.DEPTH in drop else obs.depth
+    obs = drop_inputs_obs(step.obs, drop)
     imu = step.imu
     if Modality.IMU in drop:
         imu = type(imu)(t=imu.t[:0], gyro_z=imu.gyro_z[:0], accel_xy=imu.accel_xy[:0])
     wheel = step.wheel
     if Modality.WHEEL in drop:
         wheel = type(wheel)(t0=wheel.t0, t1=wheel.t1, distance=math.nan, dyaw=math.nan)
-    return StepResult(obs=Observation(t=obs.t, rgb=rgb, depth=depth), t0=step.t0, t1=step.t1,
+    return StepResult(obs=obs, t0=step.t0, t1=step.t1,
                       action=step.action, collided=step.collided, true_delta=step.true_delta,
                       imu=imu, wheel=wheel, info=step.info)
 
@@ -144,19 +151,50 @@ class EpisodeResult:
                 "drop": self.drop, **asdict(self.metrics), "ate": self.ate, "goal_error": self.goal_error}
 
 
-def _make_localizer(mode: LocalizationMode, env) -> Localizer:
+_FRONT_ENDS: dict = {}
+
+
+def _front_end(checkpoint):
+    """One loaded VOT per process and checkpoint."""
+    from sims.vo_localizer import VoFrontEnd
+
+    key = None if checkpoint is None else str(checkpoint)
+    if key not in _FRONT_ENDS:
+        _FRONT_ENDS[key] = VoFrontEnd(checkpoint)
+    return _FRONT_ENDS[key]
+
+
+def _make_localizer(mode: LocalizationMode, env, backend: str = "ekf", checkpoint=None) -> Localizer:
+    from sims.localization import estimator_config_for
+
     if mode == LocalizationMode.ORACLE:
         return make_localizer(mode, true_pose=lambda: env.true_pose)
+    if mode == LocalizationMode.WHEEL_IMU:
+        return make_localizer(mode, estimator_config=estimator_config_for(env.config, backend))
+    if mode == LocalizationMode.VO:
+        from sims.vo_localizer import VoLocalizer
+
+        return VoLocalizer(front_end=_front_end(checkpoint))
+    if mode == LocalizationMode.FUSED:
+        from sims.vo_localizer import FusedLocalizer
+
+        return FusedLocalizer(estimator_config=estimator_config_for(env.config, backend),
+                              front_end=_front_end(checkpoint))
     return make_localizer(mode)
 
 
 def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[Modality] = frozenset(),
-                policy_config: PolicyConfig | None = None, max_steps: int = MAX_EPISODE_STEPS) -> EpisodeResult:
-    """Run one episode to STOP or `max_steps` in `env` (a `PointNavEnv`) and score it."""
+                policy_config: PolicyConfig | None = None, max_steps: int = MAX_EPISODE_STEPS, *,
+                drop_at: int = 0, backend: str = "ekf", checkpoint=None) -> EpisodeResult:
+    """Run one episode to STOP or `max_steps` in `env` (a `PointNavEnv`) and score it.
+
+    `drop` takes those modalities away from localization from step `drop_at` on (0: the whole
+    episode); `backend` is the fusion backend of WHEEL_IMU and FUSED; `checkpoint` the VOT of VO
+    and FUSED (None: the shipped one)."""
     obs = env.reset(episode)
     start = np.asarray(episode.start, dtype=float)
     goal_start = se2.inverse_transform_point(start, episode.goal)  # the PointGoal reading at reset
-    localizer = _make_localizer(mode, env)
+    localizer = _make_localizer(mode, env, backend, checkpoint)
     localizer.reset(goal_start)
     policy = MapPlanPolicy(env.camera, policy_config)
     policy.reset(goal_start)
@@ -174,7 +212,11 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
         if action == Action.STOP:
             est_path.append(est_path[-1])
             break
-        localizer.update(drop_inputs(step, drop), obs)
+        # Localization loses the dropped modalities from step drop_at on; the policy never does.
+        if k >= drop_at:
+            localizer.update(drop_inputs(step, drop), drop_inputs_obs(obs, drop))
+        else:
+            localizer.update(step, obs)
         est_path.append(se2.compose(start, localizer.pose()))
         collided = step.collided
         if collided:
@@ -211,6 +253,7 @@ def _process_env(config: SimConfig):
 
 
 def run_task(task: tuple) -> EpisodeResult:
-    """Pool entry point: (episode, mode, drop, sim_config, policy_config, max_steps)."""
-    episode, mode, drop, sim_config, policy_config, max_steps = task
-    return run_episode(_process_env(sim_config), episode, mode, drop, policy_config, max_steps)
+    """Pool entry point: (episode, mode, drop, sim_config, policy_config, max_steps, options), with
+    options a dict of run_episode's keyword arguments (drop_at, backend, checkpoint)."""
+    episode, mode, drop, sim_config, policy_config, max_steps, options = task
+    return run_episode(_process_env(sim_config), episode, mode, drop, policy_config, max_steps, **options)

@@ -8,7 +8,7 @@ radians), with a 3x3 covariance in that order.
 from . import se2_torch
 from .align import yaw_align
 from .augment import mirror, mirror_increment, swap_pairs
-from .checkpoint import load_checkpoint, load_training_state, save_checkpoint
+from .checkpoint import load_checkpoint, load_training_state, save_checkpoint, shipped_checkpoint
 from .config import ACTIONS, CONFIG_NAMES, VOConfig, named_config
 from .data import VODataset, imu_features, write_synthetic_collection
 from .losses import LossWeights, gaussian_nll, invariance_loss, l2_loss, normalize_target
@@ -20,6 +20,6 @@ __all__ = [
     "ACTIONS", "CONFIG_NAMES", "LossWeights", "RunningNorm", "VODataset", "VOConfig", "VOOutput",
     "VOT", "gaussian_nll", "imu_features", "invariance_loss", "l2_loss", "load_checkpoint",
     "load_pretrained", "load_training_state", "mirror", "mirror_increment", "named_config",
-    "normalize_target", "save_checkpoint", "se2_torch", "swap_pairs", "write_synthetic_collection",
+    "normalize_target", "save_checkpoint", "se2_torch", "shipped_checkpoint", "swap_pairs", "write_synthetic_collection",
     "yaw_align",
 ]

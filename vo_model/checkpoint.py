@@ -194,3 +194,8 @@ def load_training_state(path: str | os.PathLike, model: VOT,
             if len(states) == torch.cuda.device_count():
                 torch.cuda.set_rng_state_all(states)
     return sidecar["train_state"]
+
+
+def shipped_checkpoint() -> Path:
+    """Path (without suffix) of the checkpoint shipped in vo_model/weights/."""
+    return Path(__file__).resolve().parent / "weights" / "vot_tiny"

@@ -1,0 +1,104 @@
+"""Localizers driven by the Visual Odometry Transformer (vo_model.VOT).
+
+`VoLocalizer` integrates the VOT's increments (the paper's "VOT" rows). `FusedLocalizer` feeds
+them, with their learned covariance, to `fusion.Estimator` together with the wheel encoders and
+the gyro, so an unsure VO (a large covariance) is weighed down.
+
+Missing modalities: the VOT gets only the image pairs that are present in both frames of a step
+(an empty array means the modality is gone). With no image at all, `VoLocalizer` falls back to
+the action token alone and `FusedLocalizer` keeps wheel + IMU and skips the VO.
+
+Frames as in sims.localization: the estimate's world frame is the episode start frame.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fusion import se2
+from sims.localization import WheelImuLocalizer, _IntegratingLocalizer
+from sims.types import Observation, StepResult
+
+__all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
+
+
+def default_checkpoint() -> Path:
+    """The VOT checkpoint shipped with vo_model."""
+    from vo_model import shipped_checkpoint
+
+    return shipped_checkpoint()
+
+
+class VoFrontEnd:
+    """Runs the VOT on one step: (prev_obs, step) -> (increment (3,), covariance 3x3) or None."""
+
+    def __init__(self, checkpoint: str | Path | None = None, model: Any | None = None) -> None:
+        if model is None:
+            import torch
+
+            from vo_model import load_checkpoint
+
+            torch.set_num_threads(1)  # one episode per process; workers scale across cores
+            model, _ = load_checkpoint(checkpoint if checkpoint is not None else default_checkpoint())
+        self.model = model
+        self.last_modalities: tuple[str, ...] = ()
+
+    @staticmethod
+    def _present(a: np.ndarray, b: np.ndarray) -> bool:
+        return a is not None and b is not None and a.size > 0 and b.size > 0
+
+    def predict(self, step: StepResult, prev_obs: Observation, action_only: bool
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The increment over the step from whichever image pairs are present; with none, the
+        action-token prediction when `action_only`, else None."""
+        kw: dict[str, np.ndarray] = {}
+        mods = []
+        if self._present(prev_obs.rgb, step.obs.rgb):
+            kw.update(rgb_t=prev_obs.rgb, rgb_t1=step.obs.rgb)
+            mods.append("rgb")
+        if self._present(prev_obs.depth, step.obs.depth):
+            kw.update(depth_t=prev_obs.depth, depth_t1=step.obs.depth)
+            mods.append("depth")
+        self.last_modalities = tuple(mods)
+        if not mods and not action_only:
+            return None
+        mean, cov = self.model.predict(int(step.action), **kw)
+        return np.asarray(mean, dtype=float), 0.5 * (cov + cov.T)
+
+
+class VoLocalizer(_IntegratingLocalizer):
+    """Raw VO: composes the VOT's mean increment each step."""
+
+    name = "vo"
+
+    def __init__(self, checkpoint: str | Path | None = None, front_end: VoFrontEnd | None = None) -> None:
+        super().__init__()
+        self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)
+
+    def update(self, step: StepResult, prev_obs: Observation) -> None:
+        mean, _ = self.front_end.predict(step, prev_obs, action_only=True)
+        self._pose = se2.compose(self._pose, mean)
+
+
+class FusedLocalizer(WheelImuLocalizer):
+    """VOT increments + wheel encoders + gyro in `fusion.Estimator` (backend from the config)."""
+
+    name = "fused"
+
+    def __init__(self, checkpoint: str | Path | None = None, estimator_config: Any | None = None,
+                 front_end: VoFrontEnd | None = None) -> None:
+        super().__init__(estimator_config)
+        self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)
+
+    def update(self, step: StepResult, prev_obs: Observation) -> None:
+        # Gyro first, then VO, then the wheels: the estimator orders them the same way at a
+        # stamp, and this order avoids a replay.
+        self._add_imu(step)
+        vo = self.front_end.predict(step, prev_obs, action_only=False)
+        if vo is not None and step.t1 > step.t0 and all(math.isfinite(v) for v in vo[0]):
+            self._est.add_odometry(float(step.t0), float(step.t1), vo[0], vo[1], source="vo")
+        self._add_wheel(step)
