@@ -1,0 +1,41 @@
+"""The model card is rendered from a checkpoint and an evaluation file, with pass/fail targets."""
+
+from __future__ import annotations
+
+import json
+
+from vo_model import VOT, named_config, save_checkpoint
+from vo_model.card import main, target_rows
+
+
+def _per_action(mae, prior, frac2):
+    return {"n": 10, "mae": mae, "prior_mae": prior, "nll": -5.0, "prior_nll": -4.0,
+            "frac1": [0.7, 0.7, 0.7], "frac2": frac2, "ell1": 0.4, "ell2": 0.86, "nees": 3.0}
+
+
+def _eval(forward_mae):
+    acts = {a: _per_action(forward_mae, [3.0, 6.0, 3.0], [0.95, 0.90, 0.99]) for a in ("FORWARD", "LEFT", "RIGHT")}
+    return {"samples": 30, "ideal": {"frac1": 0.68, "frac2": 0.95, "ell1": 0.39, "ell2": 0.86, "nees": 3.0},
+            "subsets": {s: {"per_action": acts} for s in ("rgb", "depth", "rgb+depth")}}
+
+
+def test_targets_are_judged_from_the_numbers():
+    rows = {t: ok for t, _, ok in target_rows(_eval([1.0, 1.9, 0.9]))}
+    assert rows["FORWARD translation <= 1/3 prior (rgb+depth)"]  # 1.45 <= 4.5 / 3
+    assert rows["FORWARD dyaw <= 1/3 prior (rgb+depth)"]  # 0.9 <= 1.0
+    assert not rows["FORWARD 2-sigma coverage in 0.80-0.98 (rgb+depth)"]  # yaw 0.99
+    rows = {t: ok for t, _, ok in target_rows(_eval([2.0, 2.0, 1.2]))}
+    assert not rows["LEFT translation <= 1/3 prior (rgb+depth)"]
+    assert not rows["LEFT dyaw <= 1/3 prior (rgb+depth)"]
+    assert rows["RIGHT depth only better than prior (sum of MAEs)"]
+
+
+def test_card_cli_writes_markdown(tmp_path):
+    save_checkpoint(tmp_path / "m", VOT(named_config("tiny", dim=32, depth=1, heads=2)))
+    (tmp_path / "e.json").write_text(json.dumps(_eval([2.0, 3.0, 1.0])))
+    assert main(["--checkpoint", str(tmp_path / "m"), "--eval", str(tmp_path / "e.json"),
+                 "--compare", f"other={tmp_path / 'e.json'}", "--note", "trained here", "--out",
+                 str(tmp_path / "card.md")]) == 0
+    text = (tmp_path / "card.md").read_text()
+    assert "## Release targets" in text and "## For comparison: other" in text and "trained here" in text
+    assert text.count("| FORWARD |") == 6  # three subsets, twice

@@ -1,0 +1,110 @@
+"""Write a checkpoint's model card from its sidecar and evaluation results (never typed by hand).
+
+``python -m vo_model.card --checkpoint PATH --eval EVAL.json [--compare NAME=EVAL.json] --out CARD.md``
+
+The evaluation files are those of ``python -m vo_model.evaluate --json``. The card states the
+config, the data and training time recorded in the checkpoint, the per-action errors against the
+action prior, the calibration, and the release targets with a pass/fail per row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .checkpoint import checkpoint_paths
+from .evaluate import markdown_table
+
+TURN_AND_FORWARD = ("FORWARD", "LEFT", "RIGHT")
+
+
+def target_rows(res: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """(target, measured, met) for the release targets:
+    both modalities: translation error (mean of |dx|, |dy|) <= 1/3 of the action prior's and
+    dyaw error <= 1/3 of the prior's for every action; RGB only and depth only: better than the
+    prior; 2-sigma coverage per axis within 0.80-0.98 (both modalities)."""
+    rows = []
+    both = res["subsets"].get("rgb+depth", {}).get("per_action", {})
+    for act in TURN_AND_FORWARD:
+        m = both.get(act)
+        if m is None:
+            continue
+        t, tp = (m["mae"][0] + m["mae"][1]) / 2, (m["prior_mae"][0] + m["prior_mae"][1]) / 2
+        rows.append((f"{act} translation <= 1/3 prior (rgb+depth)", f"{t:.2f} vs {tp:.2f} cm ({t / tp:.2f}x)",
+                     t <= tp / 3))
+        rows.append((f"{act} dyaw <= 1/3 prior (rgb+depth)", f"{m['mae'][2]:.2f} vs {m['prior_mae'][2]:.2f} deg "
+                     f"({m['mae'][2] / m['prior_mae'][2]:.2f}x)", m["mae"][2] <= m["prior_mae"][2] / 3))
+        cov = m["frac2"]
+        rows.append((f"{act} 2-sigma coverage in 0.80-0.98 (rgb+depth)", "/".join(f"{c:.2f}" for c in cov),
+                     all(0.80 <= c <= 0.98 for c in cov)))
+    for sub in ("rgb", "depth"):
+        per = res["subsets"].get(sub, {}).get("per_action", {})
+        for act in TURN_AND_FORWARD:
+            m = per.get(act)
+            if m is None:
+                continue
+            err, prior = sum(m["mae"]), sum(m["prior_mae"])
+            rows.append((f"{act} {sub} only better than prior (sum of MAEs)", f"{err:.2f} vs {prior:.2f}",
+                         err < prior))
+    return rows
+
+
+def render(checkpoint: str, eval_res: dict[str, Any], compare: dict[str, dict[str, Any]],
+           notes: Sequence[str] = ()) -> str:
+    tensors, sidecar_path = checkpoint_paths(checkpoint)
+    sidecar = json.loads(sidecar_path.read_text())
+    cfg = sidecar.get("config", {})
+    meta = sidecar.get("metadata", sidecar)
+    ts = meta.get("train_state", {})
+    tc = meta.get("train_config", {})
+    lines = [f"# Model card: {tensors.stem}", ""]
+    lines.append("Visual Odometry Transformer (after Memmel, Bachmann, Zamir, CVPR 2023) with a learned "
+                 "full covariance. Input: two consecutive RGB and/or depth frames and the action; output: "
+                 "the SE(2) increment (dx, dy, dyaw) of the body at t1 in the body frame at t0 (REP-103, "
+                 "metres and radians) and its 3x3 covariance.")
+    lines += ["", "## Config", "", "```json", json.dumps(cfg, indent=1, sort_keys=True), "```", ""]
+    lines += ["## Training", ""]
+    lines.append(f"- data: {', '.join(meta.get('data', [])) or 'see the training command'}; "
+                 f"validation: {', '.join(meta.get('val_data', [])) or '-'}")
+    lines.append(f"- epochs completed: {ts.get('epoch', '?')} of {tc.get('epochs', '?')}, "
+                 f"{ts.get('global_step', '?')} steps of batch {tc.get('batch_size', '?')}, lr {tc.get('lr', '?')}")
+    if "elapsed_s" in ts:
+        lines.append(f"- training time: {ts['elapsed_s'] / 60:.1f} min of wall clock on a 2-core CPU")
+    lines.append(f"- modality subsets per batch: {tc.get('modality_probs', '?')}; geometric invariance "
+                 f"(swapped turns): {tc.get('invariance', '?')}; mirror augmentation: {tc.get('mirror', '?')}")
+    lines += [f"- {n}" for n in notes]
+    lines += ["", "## Evaluation (held-out val scenes)", "", markdown_table(eval_res), ""]
+    lines += ["## Release targets", "", "| target | measured | met |", "|---|---|---|"]
+    lines += [f"| {t} | {m} | {'yes' if ok else 'no'} |" for t, m, ok in target_rows(eval_res)]
+    for name, res in compare.items():
+        lines += ["", f"## For comparison: {name}", "", markdown_table(res)]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m vo_model.card", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--eval", required=True, help="evaluation JSON of this checkpoint")
+    ap.add_argument("--compare", nargs="*", default=[], metavar="NAME=JSON",
+                    help="other evaluations to append, e.g. 'without modality invariance=eval.json'")
+    ap.add_argument("--note", action="append", default=[], help="a line to add under Training (repeatable)")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    compare = {}
+    for item in args.compare:
+        name, _, path = item.rpartition("=")
+        if not name:
+            ap.error(f"--compare: expected NAME=JSON, got {item!r}")
+        compare[name] = json.loads(Path(path).read_text())
+    text = render(args.checkpoint, json.loads(Path(args.eval).read_text()), compare, args.note)
+    Path(args.out).write_text(text)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
