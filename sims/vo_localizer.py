@@ -51,6 +51,18 @@ class VoFrontEnd:
     def _present(a: np.ndarray, b: np.ndarray) -> bool:
         return a is not None and b is not None and a.size > 0 and b.size > 0
 
+    def _fit(self, img: np.ndarray) -> np.ndarray:
+        """Centre-crop rows so the frame has the model's aspect ratio before it is resized: the
+        training frames were rendered at that size with the same horizontal field of view, so a
+        crop (not a squash) keeps the focal length the same in both directions."""
+        cfg = self.model.config
+        h, w = img.shape[:2]
+        rows = int(round(w * cfg.frame_height / cfg.frame_width))
+        if rows < h:
+            top = (h - rows) // 2
+            img = img[top:top + rows]
+        return img
+
     def predict(self, step: StepResult, prev_obs: Observation, action_only: bool
                 ) -> tuple[np.ndarray, np.ndarray] | None:
         """The increment over the step from whichever image pairs are present; with none, the
@@ -58,10 +70,10 @@ class VoFrontEnd:
         kw: dict[str, np.ndarray] = {}
         mods = []
         if self._present(prev_obs.rgb, step.obs.rgb):
-            kw.update(rgb_t=prev_obs.rgb, rgb_t1=step.obs.rgb)
+            kw.update(rgb_t=self._fit(prev_obs.rgb), rgb_t1=self._fit(step.obs.rgb))
             mods.append("rgb")
         if self._present(prev_obs.depth, step.obs.depth):
-            kw.update(depth_t=prev_obs.depth, depth_t1=step.obs.depth)
+            kw.update(depth_t=self._fit(prev_obs.depth), depth_t1=self._fit(step.obs.depth))
             mods.append("depth")
         self.last_modalities = tuple(mods)
         if not mods and not action_only:
