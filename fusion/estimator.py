@@ -83,6 +83,7 @@ class Estimator:
         self._at_node: dict[float, list] = defaultdict(list)  # events applied at each node
         self._gyro = GyroBuffer()
         self._gyro_result: dict[float, Innovation] = {}  # node stamp -> gyro update of its interval
+        self._gyro_interval: dict[float, tuple[float, float]] = {}  # node stamp -> (integral, dt)
         self._seq = 0
         self._newest = t
         self._archived: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
@@ -417,6 +418,7 @@ class Estimator:
             inn = self._ekf.update_gyro(t_prev, z, dt, c.gyro_noise_density ** 2 * dt,
                                         self._threshold(IMU_SOURCE, 1))
             self._gyro_result[t] = inn
+            self._gyro_interval[t] = (z, dt)
             self._last_nis[IMU_SOURCE] = inn.nis
         evs = self._at_node.get(t, ())
         if len(evs) > 1:
@@ -470,7 +472,7 @@ class Estimator:
         gyro = self._gyro_result.get(t) if i > 0 else None
         g = None
         if gyro is not None and gyro.accepted:
-            z, dt = self._gyro.integrate(t_prev, t, c.node_tolerance)
+            z, dt = self._gyro_interval[t]
             g = (z, dt, c.gyro_noise_density ** 2 * dt)
         x = self._ekf.kf.x
         return {"t_prev": t_prev, "t": t, "pose": x[0:3].copy(), "bias": float(x[3]), "gyro": g,
@@ -490,6 +492,7 @@ class Estimator:
         for t in self._nodes[:k]:
             self._snap.pop(t, None)
             inn = self._gyro_result.pop(t, None)
+            self._gyro_interval.pop(t, None)
             if inn is not None:
                 self._archived[IMU_SOURCE][0 if inn.accepted else 1] += 1
             for ev in self._at_node.pop(t, []):
