@@ -98,6 +98,13 @@ class EstimatorConfig:
         """Lag of the fixed-lag smoother in seconds."""
         return self.fixed_lag if self.fixed_lag is not None else self.history_window + 1.0
 
+    def wheel_covariance(self, distance: float, dyaw: float) -> np.ndarray:
+        """Default 2x2 covariance over (arc length, heading change) of a wheel reading: slip
+        proportional to the distance travelled and the angle turned, plus a floor."""
+        sd = self.wheel_distance_slip * abs(distance) + self.wheel_sigma_floor
+        sy = self.wheel_yaw_slip * abs(distance) + self.wheel_yaw_scale * abs(dyaw) + self.wheel_sigma_floor
+        return np.diag([sd * sd, sy * sy])
+
     def gate_for(self, source: str) -> float | None:
         """Chi-square quantile of the gate for `source` (None: never gated)."""
         return self.gate_quantiles.get(source, self.gate_quantile)

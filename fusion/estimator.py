@@ -120,9 +120,7 @@ class Estimator:
         th = float(check_vector(source, "dyaw", dyaw, 0))
         c = self.config
         if cov is None:
-            sd = c.wheel_distance_slip * abs(s) + c.wheel_sigma_floor
-            sy = c.wheel_yaw_slip * abs(s) + c.wheel_yaw_scale * abs(th) + c.wheel_sigma_floor
-            cov = np.diag([sd * sd, sy * sy])
+            cov = c.wheel_covariance(s, th)
         cov = check_covariance(source, "cov", cov, 2)
         lateral = (c.wheel_lateral_sigma * abs(s) + c.wheel_sigma_floor) ** 2
         z, cov3 = wheel_increment(s, th, cov, lateral)

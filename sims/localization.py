@@ -38,8 +38,7 @@ NOMINAL_MOTION: dict[Action, tuple[float, float, float]] = {
 
 
 class LocalizationMode(Enum):
-    """Which source drives the pose and goal estimate. VO and FUSED (VO + IMU + wheels) plug in
-    later through `make_localizer`."""
+    """Which source drives the pose and goal estimate (FUSED: VO + IMU + wheels)."""
 
     ORACLE = "oracle"
     BLIND = "blind"
@@ -222,10 +221,7 @@ class WheelImuLocalizer(Localizer):
         d, th = float(wheel.distance), float(wheel.dyaw)
         cov = None
         if step.collided:
-            c = self._config
-            sd = c.wheel_distance_slip * abs(d) + c.wheel_sigma_floor
-            sy = c.wheel_yaw_slip * abs(d) + c.wheel_yaw_scale * abs(th) + c.wheel_sigma_floor
-            cov = np.diag([sd * sd + d * d / 12.0, sy * sy])
+            cov = self._config.wheel_covariance(d, th) + np.diag([d * d / 12.0, 0.0])
             d = 0.5 * d
         self._est.add_wheel(float(wheel.t0), float(wheel.t1), d, th, cov)
 
@@ -238,9 +234,10 @@ class WheelImuLocalizer(Localizer):
 
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
-                   estimator_config: Any | None = None) -> Localizer:
+                   estimator_config: Any | None = None, front_end: Any | None = None) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
-    `estimator_config` (a `fusion.EstimatorConfig`) by WHEEL_IMU only."""
+    `estimator_config` (a `fusion.EstimatorConfig`) by WHEEL_IMU and FUSED, `front_end` (a
+    `sims.vo_localizer.VoFrontEnd`; None loads the shipped VOT) by VO and FUSED."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -249,7 +246,11 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
         return BlindLocalizer(motion_prior)
     if mode is LocalizationMode.WHEEL_IMU:
         return WheelImuLocalizer(estimator_config)
-    raise ValueError(f"mode {mode.name} has no localizer yet")
+    from sims.vo_localizer import FusedLocalizer, VoLocalizer  # torch only when VO is asked for
+
+    if mode is LocalizationMode.VO:
+        return VoLocalizer(front_end=front_end)
+    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end)
 
 
 def _as_pose(name: str, value: ArrayLike) -> np.ndarray:

@@ -167,20 +167,10 @@ def _front_end(checkpoint):
 def _make_localizer(mode: LocalizationMode, env, backend: str = "ekf", checkpoint=None) -> Localizer:
     from sims.localization import estimator_config_for
 
-    if mode == LocalizationMode.ORACLE:
-        return make_localizer(mode, true_pose=lambda: env.true_pose)
-    if mode == LocalizationMode.WHEEL_IMU:
-        return make_localizer(mode, estimator_config=estimator_config_for(env.config, backend))
-    if mode == LocalizationMode.VO:
-        from sims.vo_localizer import VoLocalizer
-
-        return VoLocalizer(front_end=_front_end(checkpoint))
-    if mode == LocalizationMode.FUSED:
-        from sims.vo_localizer import FusedLocalizer
-
-        return FusedLocalizer(estimator_config=estimator_config_for(env.config, backend),
-                              front_end=_front_end(checkpoint))
-    return make_localizer(mode)
+    vo = mode in (LocalizationMode.VO, LocalizationMode.FUSED)
+    return make_localizer(mode, true_pose=lambda: env.true_pose,
+                          estimator_config=estimator_config_for(env.config, backend),
+                          front_end=_front_end(checkpoint) if vo else None)
 
 
 def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[Modality] = frozenset(),

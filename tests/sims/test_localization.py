@@ -112,8 +112,9 @@ def test_factory_and_bad_input() -> None:
     assert make_localizer(LocalizationMode.ORACLE).name == "oracle"
     with pytest.raises(ValueError, match="mode"):
         make_localizer("blind")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="VO"):
-        make_localizer(LocalizationMode.VO)
+    front_end = object()  # a VoFrontEnd stand-in: building the localizer must not load a model
+    assert make_localizer(LocalizationMode.VO, front_end=front_end).front_end is front_end
+    assert make_localizer(LocalizationMode.FUSED, front_end=front_end).name == "fused"
     with pytest.raises(ValueError, match="goal_xy"):
         BlindLocalizer().reset(goal_xy=(1.0, float("nan")))
     with pytest.raises(ValueError, match="start_pose"):
