@@ -70,6 +70,16 @@ class Localizer(abc.ABC):
     def goal(self) -> np.ndarray:
         """Estimated goal (x, y), shape (2,), in the current estimated body frame, metres."""
 
+    def covariance(self) -> np.ndarray | None:
+        """3x3 covariance of `pose()` over (x, y, yaw) in the estimate's world frame, or None for
+        localizers that keep no uncertainty."""
+        return None
+
+    def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The VO increment (dx, dy, dyaw) and its 3x3 covariance of the last update, as the VO
+        front end gave them (before any inflation), or None when the last update used no VO."""
+        return None
+
 
 class _IntegratingLocalizer(Localizer):
     """Shared state of localizers that keep a pose and a fixed world-frame goal."""
@@ -149,6 +159,9 @@ class BlindLocalizer(_IntegratingLocalizer):
         self._pose = se2.compose(self._pose, self._prior[Action(step.action)])
 
 
+TYPICAL_FORWARD_STEPS = 40  # forward steps of a typical val episode (about 10 m)
+
+
 def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") -> Any:
     """An `EstimatorConfig` whose gyro and wheel noise match the simulator's sensor model
     (`sims.config.SimConfig`; default: its defaults)."""
@@ -156,16 +169,28 @@ def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") ->
     from sims.config import SimConfig
 
     sim = sim_config if sim_config is not None else SimConfig()
-    imu, wheel = sim.imu, sim.wheel
-    # Per-episode calibration error and slip add up (as variances) in the per-step sigma.
-    rel = math.hypot(wheel.slip_std, wheel.calibration_std) + wheel.slip_bias
+    imu, wheel, act = sim.imu, sim.wheel, sim.actuation
+    # The per-episode calibration error and the mean slip are systematic: over N steps they add
+    # up N-fold, where the white per-step noise the filter assumes adds up sqrt(N)-fold. Inflating
+    # them by sqrt(N) at a typical episode length keeps the filter from over-trusting the wheels
+    # over an episode (measured on train episodes: end-point error 0.52 m with the plain sum of
+    # the per-step terms, 0.33 m with this).
+    inflate = math.sqrt(TYPICAL_FORWARD_STEPS)
+    rel = math.hypot(wheel.slip_std, wheel.calibration_std * inflate) + wheel.slip_bias * inflate
+    # Wheels report the arc they rolled and cannot see the actuators' side slip: its spread and
+    # mean (per metre of a forward step) are the lateral uncertainty of a wheel increment.
+    lateral = 0.0
+    if act.enabled:
+        f = act.forward
+        lateral = act.multiplier * math.hypot(f.translation_mean[1], math.sqrt(f.translation_var[1])) / sim.robot.forward_step
     return EstimatorConfig(backend=backend,
                            gyro_noise_density=max(imu.gyro_noise_density, 1e-6),
                            gyro_bias_sigma=max(imu.gyro_bias_init_std, 1e-6),
                            gyro_bias_walk=imu.gyro_bias_walk,
                            wheel_distance_slip=rel,
                            wheel_yaw_scale=rel,
-                           wheel_yaw_slip=max(wheel.yaw_slip_per_metre, 1e-3))
+                           wheel_yaw_slip=max(wheel.yaw_slip_per_metre, 1e-3),
+                           wheel_lateral_sigma=lateral)
 
 
 class WheelImuLocalizer(Localizer):
@@ -230,6 +255,9 @@ class WheelImuLocalizer(Localizer):
 
     def goal(self) -> np.ndarray:
         return np.asarray(self._est.goal().xy, dtype=float).reshape(2).copy()
+
+    def covariance(self) -> np.ndarray:
+        return np.asarray(self._est.state().cov, dtype=float).reshape(3, 3).copy()
 
 
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,

@@ -1,9 +1,10 @@
 """Run PointGoal episodes and print Success, SPL, SoftSPL and distance to goal per localization mode.
 
 Examples:
-  python sims/run.py                                  # a few val episodes, oracle / blind / wheel_imu
+  python sims/run.py                                  # a few val episodes, oracle / blind / vo / fused
   python sims/run.py --episodes 20 --workers 2 --localization oracle wheel_imu
-  python sims/run.py --drop imu --out runs/no_imu
+  python sims/run.py --localization vo fused --drop depth --out runs/no_depth
+  python sims/run.py --localization vo fused --drop depth --dark rgb --dark-at 30  # RGB goes black
 
 Writes DIR/results.json (per-episode measures and the per-mode means) and one top-down PNG per
 episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --workers.
@@ -32,7 +33,7 @@ from sims.types import Split  # noqa: E402
 
 AVAILABLE_MODES = list(LocalizationMode)
 VO_MODES = (LocalizationMode.VO, LocalizationMode.FUSED)
-DEFAULT_MODES = ["oracle", "blind", "wheel_imu"]
+DEFAULT_MODES = ["oracle", "blind", "vo", "fused"]
 COLUMNS = [("success", "S"), ("spl", "SPL"), ("soft_spl", "SoftSPL"), ("distance_to_goal", "d_g m"),
            ("collisions", "coll."), ("ate", "ATE m"), ("goal_error", "goal err m")]
 
@@ -45,12 +46,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="scene split the episodes come from (default val)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the fixed episode list (default 0)")
     ap.add_argument("--localization", nargs="+", default=DEFAULT_MODES, metavar="MODE",
-                    help=f"one or more of {', '.join(m.value for m in AVAILABLE_MODES)} (default: all)")
+                    help=f"one or more of {', '.join(m.value for m in AVAILABLE_MODES)} "
+                         f"(default: {' '.join(DEFAULT_MODES)})")
     ap.add_argument("--drop", default="", metavar="LIST",
                     help="modalities localization loses for the whole episode, comma-separated: "
                          "rgb, depth, imu, wheel (the policy's depth map is never affected)")
     ap.add_argument("--drop-at", type=int, default=0, metavar="K",
                     help="the dropped modalities fail from step K on (default 0: the whole episode)")
+    ap.add_argument("--dark", default="", metavar="LIST",
+                    help="image modalities that keep arriving but blank (black RGB, depth with no "
+                         "return) from step --dark-at on: rgb, depth, or rgb,depth")
+    ap.add_argument("--dark-at", type=int, default=0, metavar="K",
+                    help="the step the --dark modalities go blank (default 0)")
     ap.add_argument("--backend", choices=["ekf", "isam2", "fixed_lag"], default="ekf",
                     help="fusion backend of wheel_imu and fused (default ekf)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -63,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from sims.runner import parse_drop
+    from sims.runner import Modality, parse_drop
 
     ap = build_parser()
     args = ap.parse_args(argv)
@@ -85,6 +92,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.modes = modes
     if args.drop_at < 0:
         ap.error("--drop-at must be >= 0")
+    if args.dark_at < 0:
+        ap.error("--dark-at must be >= 0")
     if any(m in VO_MODES for m in modes):
         try:
             from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
@@ -97,6 +106,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.drop_set = parse_drop(args.drop)
     except ValueError as e:
         ap.error(f"--{e}")
+    try:
+        args.dark_set = parse_drop(args.dark)
+    except ValueError as e:
+        ap.error(f"--dark: {str(e).split(': ', 1)[1]}")
+    if args.dark_set - {Modality.RGB, Modality.DEPTH}:
+        ap.error("--dark: only image modalities (rgb, depth) can go dark")
     return args
 
 
@@ -134,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
 
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     config = SimConfig()
-    options = {"drop_at": args.drop_at, "backend": args.backend, "checkpoint": args.checkpoint}
+    options = {"drop_at": args.drop_at, "backend": args.backend, "checkpoint": args.checkpoint,
+               "dark": args.dark_set, "dark_at": args.dark_at}
     tasks = [(ep, mode, args.drop_set, config, None, args.max_steps, options)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)
@@ -154,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     summary = summarize(results)
     report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,
-              "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at, "backend": args.backend,
+              "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at,
+              "dark": sorted(m.value for m in args.dark_set), "dark_at": args.dark_at, "backend": args.backend,
               "max_steps": args.max_steps, "summary": summary, "episodes_detail": [r.summary() for r in results],
               "wall_time_s": time.perf_counter() - start}
     tmp = out / "results.json.tmp"
@@ -167,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             (out / r.mode).mkdir(exist_ok=True)
             plot_episode(out / r.mode / f"episode_{r.episode_id:04d}.png", scene_geometry(r.scene_seed)[1], r)
     drop = f", drop {args.drop} from step {args.drop_at}" if args.drop_set else ""
+    drop += f", {args.dark} dark from step {args.dark_at}" if args.dark_set else ""
     print(f"\n{args.episodes} {args.split} episodes (seed {args.seed}{drop}), {report['wall_time_s']:.0f} s\n")
     print(format_table(summary))
     print(f"\nwrote {out / 'results.json'}")

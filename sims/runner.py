@@ -25,7 +25,8 @@ from sims.measures import MAX_EPISODE_STEPS, EpisodeMetrics, TrajectoryRecorder,
 from sims.policy import MapPlanPolicy, PolicyConfig
 from sims.types import Action, Episode, Observation, OccupancyGrid, StepResult
 
-__all__ = ["Modality", "parse_drop", "EpisodeResult", "run_episode", "drop_inputs", "GeodesicField"]
+__all__ = ["Modality", "parse_drop", "EpisodeResult", "run_episode", "drop_inputs", "darken_inputs",
+           "GeodesicField"]
 
 
 class Modality(str, Enum):
@@ -81,6 +82,24 @@ def drop_inputs(step: StepResult, drop: frozenset[Modality]) -> StepResult:
                       imu=imu, wheel=wheel, info=step.info)
 
 
+def _darken_obs(obs: Observation, dark: frozenset[Modality]) -> Observation:
+    rgb = np.zeros_like(obs.rgb) if Modality.RGB in dark else obs.rgb
+    depth = np.zeros_like(obs.depth) if Modality.DEPTH in dark else obs.depth
+    return Observation(t=obs.t, rgb=rgb, depth=depth)
+
+
+def darken_inputs(step: StepResult, dark: frozenset[Modality]) -> StepResult:
+    """A copy of `step` with the `dark` image modalities still delivered but blank: RGB all black,
+    depth all 0 (no return). Unlike `drop_inputs` the frames arrive, so a consumer cannot tell
+    from their shape that the sensor has failed (a covered lens, a dead emitter). IMU and wheel
+    are not image modalities and are left as they are."""
+    if Modality.RGB not in dark and Modality.DEPTH not in dark:
+        return step
+    return StepResult(obs=_darken_obs(step.obs, dark), t0=step.t0, t1=step.t1, action=step.action,
+                      collided=step.collided, true_delta=step.true_delta, imu=step.imu,
+                      wheel=step.wheel, info=step.info)
+
+
 class GeodesicField:
     """Geodesic distance to one goal over an inflated grid, defined everywhere: a point inside an
     obstacle or outside the navigable area takes the value of the nearest reachable cell plus the
@@ -128,7 +147,11 @@ class EpisodeResult:
     """Outcome of one episode in one mode: the Habitat measures, localization errors and paths.
 
     true_path / est_path: (N+1, 3) poses in the map frame. ate: RMSE of the estimated positions
-    (m); goal_error: |estimated - true| goal in the body frame at the end (m).
+    (m); goal_error: |estimated - true| goal in the body frame at the end (m). est_cov: (N+1, 3, 3)
+    covariance of the estimate over (x, y, yaw) in the episode start frame, for localizers that
+    keep one (else None). vo_cov: (N, 3, 3) the VOT's covariance per step (NaN where the step
+    had no VO), for VO and FUSED (else None). shadow_paths / shadow_covs: per shadow mode, its
+    (N+1, 3) map-frame path and start-frame covariances (or None), as est_path / est_cov.
     """
 
     episode_id: int
@@ -144,11 +167,17 @@ class EpisodeResult:
     start: tuple[float, float, float]
     goal: tuple[float, float]
     collisions_at: list[int] = field(default_factory=list)
+    est_cov: np.ndarray | None = None
+    vo_cov: np.ndarray | None = None
+    dark: list[str] = field(default_factory=list)
+    shadow_paths: dict[str, np.ndarray] = field(default_factory=dict)
+    shadow_covs: dict[str, np.ndarray | None] = field(default_factory=dict)
 
     def summary(self) -> dict:
         """JSON-ready: everything but the paths."""
         return {"episode_id": self.episode_id, "scene_seed": self.scene_seed, "mode": self.mode,
-                "drop": self.drop, **asdict(self.metrics), "ate": self.ate, "goal_error": self.goal_error}
+                "drop": self.drop, "dark": self.dark, **asdict(self.metrics), "ate": self.ate,
+                "goal_error": self.goal_error}
 
 
 _FRONT_ENDS: dict = {}
@@ -175,22 +204,37 @@ def _make_localizer(mode: LocalizationMode, env, backend: str = "ekf", checkpoin
 
 def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[Modality] = frozenset(),
                 policy_config: PolicyConfig | None = None, max_steps: int = MAX_EPISODE_STEPS, *,
-                drop_at: int = 0, backend: str = "ekf", checkpoint=None) -> EpisodeResult:
+                drop_at: int = 0, backend: str = "ekf", checkpoint=None,
+                dark: frozenset[Modality] = frozenset(), dark_at: int = 0,
+                shadows: tuple[LocalizationMode, ...] = ()) -> EpisodeResult:
     """Run one episode to STOP or `max_steps` in `env` (a `PointNavEnv`) and score it.
 
     `drop` takes those modalities away from localization from step `drop_at` on (0: the whole
-    episode); `backend` is the fusion backend of WHEEL_IMU and FUSED; `checkpoint` the VOT of VO
-    and FUSED (None: the shipped one)."""
+    episode); `dark` blanks those image modalities (black RGB, zero depth, still delivered) from
+    step `dark_at` on; `backend` is the fusion backend of WHEEL_IMU and FUSED; `checkpoint` the
+    VOT of VO and FUSED (None: the shipped one). The policy's own depth map never loses anything.
+
+    `shadows`: further localization modes fed the very same inputs every step without steering
+    the robot, to compare estimators on identical data (their paths land in `shadow_paths`)."""
     obs = env.reset(episode)
     start = np.asarray(episode.start, dtype=float)
     goal_start = se2.inverse_transform_point(start, episode.goal)  # the PointGoal reading at reset
     localizer = _make_localizer(mode, env, backend, checkpoint)
     localizer.reset(goal_start)
+    shadow = {}
+    for m in shadows:
+        shadow[m.value] = _make_localizer(m, env, backend, checkpoint)
+        shadow[m.value].reset(goal_start)
+    shadow_paths = {k: [se2.compose(start, loc.pose())] for k, loc in shadow.items()}
+    shadow_covs = {k: [loc.covariance()] for k, loc in shadow.items()}
     policy = MapPlanPolicy(env.camera, policy_config)
     policy.reset(goal_start)
     field_ = GeodesicField(env.scene.inflated, episode.goal)
     recorder = TrajectoryRecorder(start[:2], field_(start[:2]), shortest_path_length=episode.geodesic_distance)
     true_path, est_path = [start.copy()], [se2.compose(start, localizer.pose())]
+    covs = [localizer.covariance()]
+    vo_covs = []
+    vo_mode = mode in (LocalizationMode.VO, LocalizationMode.FUSED)
     collided = False
     collisions_at = []
     for k in range(max_steps):
@@ -201,19 +245,37 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
         true_path.append(pose.copy())
         if action == Action.STOP:
             est_path.append(est_path[-1])
+            for k_ in shadow_paths:
+                shadow_paths[k_].append(shadow_paths[k_][-1])
             break
-        # Localization loses the dropped modalities from step drop_at on; the policy never does.
-        if k >= drop_at:
-            localizer.update(drop_inputs(step, drop), drop_inputs_obs(obs, drop))
-        else:
-            localizer.update(step, obs)
+        # Localization loses the dropped and darkened modalities; the policy never does. The
+        # previous frame is darkened with the step's schedule, so the first dark step already
+        # pairs two blank frames, like a drop.
+        seen_step, seen_prev = step, obs
+        if k >= dark_at and dark:
+            seen_step, seen_prev = darken_inputs(seen_step, dark), _darken_obs(seen_prev, dark)
+        if k >= drop_at and drop:
+            seen_step, seen_prev = drop_inputs(seen_step, drop), drop_inputs_obs(seen_prev, drop)
+        localizer.update(seen_step, seen_prev)
         est_path.append(se2.compose(start, localizer.pose()))
+        covs.append(localizer.covariance())
+        for name, loc in shadow.items():
+            loc.update(seen_step, seen_prev)
+            shadow_paths[name].append(se2.compose(start, loc.pose()))
+            shadow_covs[name].append(loc.covariance())
+        if vo_mode:
+            vo = localizer.vo_prediction()
+            vo_covs.append(np.full((3, 3), np.nan) if vo is None else np.asarray(vo[1], dtype=float))
         collided = step.collided
         if collided:
             collisions_at.append(k)
         obs = step.obs
     true_path, est_path = np.array(true_path), np.array(est_path)
     err = est_path[:, :2] - true_path[:, :2]
+
+    def stack_covs(c: list) -> np.ndarray | None:  # the STOP step repeats the last covariance
+        return None if c[0] is None else np.array(c + [c[-1]] * (len(est_path) - len(c)))
+
     goal_true = se2.inverse_transform_point(true_path[-1], episode.goal)
     goal_est = se2.inverse_transform_point(est_path[-1], episode.goal) if mode == LocalizationMode.ORACLE \
         else np.asarray(localizer.goal())
@@ -223,7 +285,10 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
         ate=float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))),
         goal_error=float(np.hypot(*(np.asarray(goal_est) - goal_true))),
         true_path=true_path, est_path=est_path, shortest_path=field_.shortest_path(start[:2]),
-        start=tuple(episode.start), goal=tuple(episode.goal), collisions_at=collisions_at)
+        start=tuple(episode.start), goal=tuple(episode.goal), collisions_at=collisions_at,
+        est_cov=stack_covs(covs), vo_cov=np.array(vo_covs).reshape(-1, 3, 3) if vo_mode else None,
+        dark=sorted(m.value for m in dark), shadow_paths={k: np.array(v) for k, v in shadow_paths.items()},
+        shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()})
 
 
 _ENV = None

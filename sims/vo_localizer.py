@@ -23,7 +23,12 @@ from fusion import se2
 from sims.localization import WheelImuLocalizer, _IntegratingLocalizer
 from sims.types import Observation, StepResult
 
-__all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
+__all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint", "VO_INFLATION"]
+
+# Variance factors (x, y, yaw) on the VOT's covariance before fusion. The learned covariance is
+# calibrated step by step, but its errors are correlated from step to step (the same walls, the
+# same textures), which a filter that takes them as independent would over-trust.
+VO_INFLATION = (1.0, 1.0, 1.0)
 
 
 def default_checkpoint() -> Path:
@@ -90,10 +95,18 @@ class VoLocalizer(_IntegratingLocalizer):
     def __init__(self, checkpoint: str | Path | None = None, front_end: VoFrontEnd | None = None) -> None:
         super().__init__()
         self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
-        mean, _ = self.front_end.predict(step, prev_obs, action_only=True)
-        self._pose = se2.compose(self._pose, mean)
+        self._last = self.front_end.predict(step, prev_obs, action_only=True)
+        self._pose = se2.compose(self._pose, self._last[0])
+
+    def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
+        super().reset(goal_xy, start_pose, t)
+        self._last = None
+
+    def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._last
 
 
 class FusedLocalizer(WheelImuLocalizer):
@@ -102,15 +115,30 @@ class FusedLocalizer(WheelImuLocalizer):
     name = "fused"
 
     def __init__(self, checkpoint: str | Path | None = None, estimator_config: Any | None = None,
-                 front_end: VoFrontEnd | None = None) -> None:
+                 front_end: VoFrontEnd | None = None,
+                 vo_inflation: tuple[float, float, float] = VO_INFLATION) -> None:
         super().__init__(estimator_config)
         self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)
+        inflation = np.asarray(vo_inflation, dtype=float)
+        if inflation.shape != (3,) or not np.all(np.isfinite(inflation)) or np.any(inflation <= 0.0):
+            raise ValueError(f"vo_inflation must be three positive variance factors (x, y, yaw), got {vo_inflation!r}")
+        self._vo_scale = np.sqrt(inflation)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
+        super().reset(goal_xy, start_pose, t)
+        self._last = None
+
+    def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._last
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
         # Gyro first, then VO, then the wheels: the estimator orders them the same way at a
         # stamp, and this order avoids a replay.
         self._add_imu(step)
         vo = self.front_end.predict(step, prev_obs, action_only=False)
+        self._last = vo
         if vo is not None and step.t1 > step.t0 and all(math.isfinite(v) for v in vo[0]):
-            self._est.add_odometry(float(step.t0), float(step.t1), vo[0], vo[1], source="vo")
+            cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
+            self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
         self._add_wheel(step)

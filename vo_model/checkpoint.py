@@ -196,6 +196,13 @@ def load_training_state(path: str | os.PathLike, model: VOT,
     return sidecar["train_state"]
 
 
-def shipped_checkpoint() -> Path:
-    """Path (without suffix) of the checkpoint shipped in vo_model/weights/."""
-    return Path(__file__).resolve().parent / "weights" / "vot_tiny"
+SHIPPED = ("vot_tiny", "vot_tiny_noinv")
+
+
+def shipped_checkpoint(name: str = "vot_tiny") -> Path:
+    """Path (without suffix) of a checkpoint shipped in vo_model/weights/: "vot_tiny" (trained
+    with modality invariance, the default) or "vot_tiny_noinv" (the same model and data trained on
+    RGB+depth only, the comparison of the modality-drop experiment)."""
+    if name not in SHIPPED:
+        raise ValueError(f"name: no shipped checkpoint {name!r}; choose from {', '.join(SHIPPED)}")
+    return Path(__file__).resolve().parent / "weights" / name

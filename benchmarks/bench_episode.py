@@ -1,0 +1,80 @@
+"""End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF
+(`fused`), and with the raw VOT (`vo`), against the same episode with oracle localization, all
+in the same run.
+
+Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
+
+Every mode runs the same val episode for exactly `--steps` steps: the policy's stop distance is
+set to 0 so that no mode stops early, and each step renders, applies the noise models, plans and
+localizes as in `sims/run.py`. Modes take turns within each repeat; the figure per mode is the
+median wall time over the repeats, and the ratio is taken per repeat against that repeat's oracle
+run, then its median, so a load that changes during the run affects baseline and candidates alike.
+The VOT runs on one torch thread (as each worker process of `sims/run.py` does) unless
+`--threads` says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
+
+from sims.config import SimConfig
+from sims.env import PointNavEnv
+from sims.episodes import episode_list
+from sims.localization import LocalizationMode
+from sims.policy import PolicyConfig
+from sims.runner import run_episode
+
+MODES = (LocalizationMode.ORACLE, LocalizationMode.FUSED, LocalizationMode.VO)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=3, help="runs per mode (default 3)")
+    ap.add_argument("--steps", type=int, default=500, help="steps per episode (default 500)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads of the VOT (default 1)")
+    args = ap.parse_args(argv)
+    if args.repeats < 1 or not 1 <= args.steps <= 500:
+        ap.error("--repeats must be >= 1 and --steps in 1..500")
+    import torch
+
+    from sims.runner import _front_end
+
+    _front_end(None)  # load the VOT before timing
+    torch.set_num_threads(args.threads)
+    env = PointNavEnv(SimConfig())
+    episode = episode_list("val", 1, seed=0)[0]
+    never_stop = PolicyConfig(stop_distance=0.0)
+    times: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
+    ratios: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
+    for _ in range(args.repeats):
+        this: dict[LocalizationMode, float] = {}
+        for mode in MODES:
+            t0 = time.perf_counter()
+            result = run_episode(env, episode, mode, policy_config=never_stop, max_steps=args.steps)
+            this[mode] = time.perf_counter() - t0
+            steps = len(result.true_path) - 1
+            if steps != args.steps:
+                raise RuntimeError(f"{mode.value} ran {steps} steps, not {args.steps}")
+        for mode in MODES:
+            times[mode].append(this[mode])
+            ratios[mode].append(this[mode] / this[LocalizationMode.ORACLE])
+    env.close()
+    print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
+          f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
+    print(f"{'mode':10s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
+    for mode in MODES:
+        t = statistics.median(times[mode])
+        print(f"{mode.value:10s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[mode]):9.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""python -m sims.experiments: a valid table on 2 episodes, resume, refusal of mixed settings."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("torch")
+
+from sims import experiments  # noqa: E402
+from sims.experiments import README_BEGIN, README_END, default_rows  # noqa: E402
+
+ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
+
+
+def test_default_rows_cover_the_table():
+    names = [r.name for r in default_rows()]
+    assert names[:3] == ["oracle", "blind", "wheel_imu"]
+    assert len(names) == 15 and len(set(names)) == 15
+    assert "vo (noinv) - depth" in names and "fused (inv)" in names
+    assert [r.name for r in default_rows(("inv",))][-1] == "fused (inv) - depth"
+
+
+def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, capsys):
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\nbefore\n{README_BEGIN}\nold table\n{README_END}\nafter\n")
+    out = tmp_path / "exp"
+    argv = ["--episodes", "2", "--max-steps", "25", "--rows", *ROWS, "--out", str(out), "--readme", str(readme)]
+    assert experiments.main(argv) == 0
+    report = json.loads((out / "table.json").read_text())
+    assert [r["row"] for r in report["rows"]] == ROWS
+    for row in report["rows"]:
+        assert row["episodes"] == 2 and row["complete"]
+        assert 0.0 <= row["success"] <= 1.0 and 0.0 <= row["spl"] <= row["success"] + 1e-12
+        assert 0.0 <= row["soft_spl"] <= 1.0 and row["distance_to_goal"] >= 0.0
+    oracle = report["rows"][0]
+    assert oracle["ate"] < 1e-9 and oracle["goal_error"] < 1e-9  # the oracle knows its pose
+    table = (out / "table.md").read_text()
+    for name in ROWS:
+        assert f"| {name} | 2 |" in table
+    text = readme.read_text()
+    assert "old table" not in text and table in text
+    assert text.startswith("# title\n\nbefore\n") and text.endswith(f"{README_END}\nafter\n")
+
+    # Started again with the same settings: nothing runs again, same table.
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 1 + 2 * len(ROWS)
+    assert experiments.main(argv) == 0
+    assert (out / "episodes.jsonl").read_text().splitlines() == lines
+    assert (out / "table.md").read_text() == table
+
+    # An interruption mid-line loses only that line: the episode runs again, the table is the same.
+    (out / "episodes.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:20])
+    assert experiments.main(argv) == 0
+    assert (out / "table.md").read_text() == table
+
+    # Other settings in the same folder are refused, not mixed in.
+    with pytest.raises(SystemExit) as exc:
+        experiments.main(["--episodes", "2", "--max-steps", "30", "--rows", "oracle", "--out", str(out)])
+    assert exc.value.code == 2
+    assert "other settings" in capsys.readouterr().err
+
+
+def test_experiment_rejects_bad_arguments(tmp_path, capsys):
+    for argv, message in ((["--rows", "nonsense"], "--rows"), (["--episodes", "0"], "--episodes"),
+                          (["--noinv-checkpoint", str(tmp_path / "nothing")], "--noinv-checkpoint"),
+                          (["--readme", str(tmp_path / "missing.md")], "--readme")):
+        with pytest.raises(SystemExit) as exc:
+            experiments.main(argv + ["--out", str(tmp_path / "o")])
+        assert exc.value.code == 2
+        assert message in capsys.readouterr().err
