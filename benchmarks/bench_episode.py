@@ -5,7 +5,7 @@ in the same run.
 Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
 
 Every mode runs the same val episode for exactly `--steps` steps: the policy's stop distance is
-set to 0 so that no mode stops early, and each step renders, applies the noise models, plans and
+set to 1 um so that no mode stops early, and each step renders, applies the noise models, plans and
 localizes as in `sims/run.py`. Modes take turns within each repeat; the figure per mode is the
 median wall time over the repeats, and the ratio is taken per repeat against that repeat's oracle
 run, then its median, so a load that changes during the run affects baseline and candidates alike.
@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     env = PointNavEnv(SimConfig())
     episode = episode_list("val", 1, seed=0)[0]
-    never_stop = PolicyConfig(stop_distance=0.0)
+    never_stop = PolicyConfig(stop_distance=1e-6)
     times: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
     ratios: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
     for _ in range(args.repeats):

@@ -75,6 +75,11 @@ class Localizer(abc.ABC):
         localizers that keep no uncertainty."""
         return None
 
+    def health(self) -> dict[str, dict] | None:
+        """Per measurement source of a fusing localizer: {"accepted", "rejected", "late"} counts
+        (`fusion.Estimator.health`); None for the others."""
+        return None
+
     def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The VO increment (dx, dy, dyaw) and its 3x3 covariance of the last update, as the VO
         front end gave them (before any inflation), or None when the last update used no VO."""
@@ -175,8 +180,11 @@ def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") ->
     # them by sqrt(N) at a typical episode length keeps the filter from over-trusting the wheels
     # over an episode (measured on train episodes: end-point error 0.52 m with the plain sum of
     # the per-step terms, 0.33 m with this).
+    # Heading is different: left and right turns cancel most of a heading scale error, and the
+    # wheels' heading is what makes the gyro bias observable, so it keeps the plain per-step sum.
     inflate = math.sqrt(TYPICAL_FORWARD_STEPS)
     rel = math.hypot(wheel.slip_std, wheel.calibration_std * inflate) + wheel.slip_bias * inflate
+    rel_yaw = math.hypot(wheel.slip_std, wheel.calibration_std)
     # Wheels report the arc they rolled and cannot see the actuators' side slip: its spread and
     # mean (per metre of a forward step) are the lateral uncertainty of a wheel increment.
     lateral = 0.0
@@ -188,7 +196,7 @@ def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") ->
                            gyro_bias_sigma=max(imu.gyro_bias_init_std, 1e-6),
                            gyro_bias_walk=imu.gyro_bias_walk,
                            wheel_distance_slip=rel,
-                           wheel_yaw_scale=rel,
+                           wheel_yaw_scale=rel_yaw,
                            wheel_yaw_slip=max(wheel.yaw_slip_per_metre, 1e-3),
                            wheel_lateral_sigma=lateral)
 
@@ -258,6 +266,10 @@ class WheelImuLocalizer(Localizer):
 
     def covariance(self) -> np.ndarray:
         return np.asarray(self._est.state().cov, dtype=float).reshape(3, 3).copy()
+
+    def health(self) -> dict[str, dict]:
+        return {src: {"accepted": h.accepted, "rejected": h.rejected, "late": h.late}
+                for src, h in self._est.health().items()}
 
 
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,

@@ -5,6 +5,7 @@ Examples:
   python sims/run.py --episodes 20 --workers 2 --localization oracle wheel_imu
   python sims/run.py --localization vo fused --drop depth --out runs/no_depth
   python sims/run.py --localization vo fused --drop depth --dark rgb --dark-at 30  # RGB goes black
+  python sims/run.py --localization vo fused --freeze rgb,depth --freeze-at 30     # camera sticks
 
 Writes DIR/results.json (per-episode measures and the per-mode means) and one top-down PNG per
 episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --workers.
@@ -58,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "return) from step --dark-at on: rgb, depth, or rgb,depth")
     ap.add_argument("--dark-at", type=int, default=0, metavar="K",
                     help="the step the --dark modalities go blank (default 0)")
+    ap.add_argument("--freeze", default="", metavar="LIST",
+                    help="image modalities that keep repeating their frame of step --freeze-at (a "
+                         "stuck camera): rgb, depth, or rgb,depth")
+    ap.add_argument("--freeze-at", type=int, default=0, metavar="K",
+                    help="the step the --freeze modalities stick (default 0)")
     ap.add_argument("--backend", choices=["ekf", "isam2", "fixed_lag"], default="ekf",
                     help="fusion backend of wheel_imu and fused (default ekf)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -92,8 +98,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.modes = modes
     if args.drop_at < 0:
         ap.error("--drop-at must be >= 0")
-    if args.dark_at < 0:
-        ap.error("--dark-at must be >= 0")
     if any(m in VO_MODES for m in modes):
         try:
             from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
@@ -106,12 +110,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         args.drop_set = parse_drop(args.drop)
     except ValueError as e:
         ap.error(f"--{e}")
-    try:
-        args.dark_set = parse_drop(args.dark)
-    except ValueError as e:
-        ap.error(f"--dark: {str(e).split(': ', 1)[1]}")
-    if args.dark_set - {Modality.RGB, Modality.DEPTH}:
-        ap.error("--dark: only image modalities (rgb, depth) can go dark")
+    for flag in ("dark", "freeze"):
+        if getattr(args, f"{flag}_at") < 0:
+            ap.error(f"--{flag}-at must be >= 0")
+        try:
+            chosen = parse_drop(getattr(args, flag))
+        except ValueError as e:
+            ap.error(f"--{flag}: {str(e).split(': ', 1)[1]}")
+        if chosen - {Modality.RGB, Modality.DEPTH}:
+            ap.error(f"--{flag}: only image modalities (rgb, depth) can {'go dark' if flag == 'dark' else 'freeze'}")
+        setattr(args, f"{flag}_set", chosen)
     return args
 
 
@@ -150,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     config = SimConfig()
     options = {"drop_at": args.drop_at, "backend": args.backend, "checkpoint": args.checkpoint,
-               "dark": args.dark_set, "dark_at": args.dark_at}
+               "dark": args.dark_set, "dark_at": args.dark_at, "freeze": args.freeze_set,
+               "freeze_at": args.freeze_at}
     tasks = [(ep, mode, args.drop_set, config, None, args.max_steps, options)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)
@@ -171,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize(results)
     report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,
               "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at,
-              "dark": sorted(m.value for m in args.dark_set), "dark_at": args.dark_at, "backend": args.backend,
+              "dark": sorted(m.value for m in args.dark_set), "dark_at": args.dark_at,
+              "freeze": sorted(m.value for m in args.freeze_set), "freeze_at": args.freeze_at, "backend": args.backend,
               "max_steps": args.max_steps, "summary": summary, "episodes_detail": [r.summary() for r in results],
               "wall_time_s": time.perf_counter() - start}
     tmp = out / "results.json.tmp"
@@ -185,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             plot_episode(out / r.mode / f"episode_{r.episode_id:04d}.png", scene_geometry(r.scene_seed)[1], r)
     drop = f", drop {args.drop} from step {args.drop_at}" if args.drop_set else ""
     drop += f", {args.dark} dark from step {args.dark_at}" if args.dark_set else ""
+    drop += f", {args.freeze} frozen from step {args.freeze_at}" if args.freeze_set else ""
     print(f"\n{args.episodes} {args.split} episodes (seed {args.seed}{drop}), {report['wall_time_s']:.0f} s\n")
     print(format_table(summary))
     print(f"\nwrote {out / 'results.json'}")

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from enum import Enum
-from typing import Iterable
 
 import numpy as np
 from scipy import ndimage
@@ -20,84 +18,14 @@ from scipy import ndimage
 from fusion import se2
 from sims.config import SimConfig
 from sims.episodes import geodesic_distance_map, sample_distance_map
+from sims.faults import Faults, Modality, darken_inputs, drop_inputs, freeze_inputs, parse_drop
 from sims.localization import LocalizationMode, Localizer, make_localizer
 from sims.measures import MAX_EPISODE_STEPS, EpisodeMetrics, TrajectoryRecorder, episode_metrics
 from sims.policy import MapPlanPolicy, PolicyConfig
-from sims.types import Action, Episode, Observation, OccupancyGrid, StepResult
+from sims.types import Action, Episode, Observation, OccupancyGrid
 
 __all__ = ["Modality", "parse_drop", "EpisodeResult", "run_episode", "drop_inputs", "darken_inputs",
-           "GeodesicField"]
-
-
-class Modality(str, Enum):
-    """Inputs that `--drop` can take away from localization (never from the policy's mapping)."""
-
-    RGB = "rgb"
-    DEPTH = "depth"
-    IMU = "imu"
-    WHEEL = "wheel"
-
-
-def parse_drop(text: str | Iterable[str] | None) -> frozenset[Modality]:
-    """'rgb,depth' -> {RGB, DEPTH}; raises ValueError naming the unknown modality."""
-    if text is None or text == "" or text == "none":
-        return frozenset()
-    items = text.split(",") if isinstance(text, str) else list(text)
-    out = set()
-    for item in items:
-        item = str(item).strip().lower()
-        if not item:
-            continue
-        try:
-            out.add(Modality(item))
-        except ValueError:
-            choices = ", ".join(m.value for m in Modality)
-            raise ValueError(f"drop: unknown modality {item!r}; choose from {choices}") from None
-    return frozenset(out)
-
-
-def drop_inputs_obs(obs: Observation, drop: frozenset[Modality]) -> Observation:
-    """`obs` with the dropped image modalities replaced by empty (0 x 0) arrays."""
-    if Modality.RGB not in drop and Modality.DEPTH not in drop:
-        return obs
-    rgb = obs.rgb[:0, :0] if Modality.RGB in drop else obs.rgb
-    depth = obs.depth[:0, :0] if Modality.DEPTH in drop else obs.depth
-    return Observation(t=obs.t, rgb=rgb, depth=depth)
-
-
-def drop_inputs(step: StepResult, drop: frozenset[Modality]) -> StepResult:
-    """A copy of `step` as localization sees it with the `drop`ped modalities gone: images become
-    empty (0 x 0) arrays, IMU samples empty, the wheel reading NaN (which localizers skip)."""
-    if not drop:
-        return step
-    obs = drop_inputs_obs(step.obs, drop)
-    imu = step.imu
-    if Modality.IMU in drop:
-        imu = type(imu)(t=imu.t[:0], gyro_z=imu.gyro_z[:0], accel_xy=imu.accel_xy[:0])
-    wheel = step.wheel
-    if Modality.WHEEL in drop:
-        wheel = type(wheel)(t0=wheel.t0, t1=wheel.t1, distance=math.nan, dyaw=math.nan)
-    return StepResult(obs=obs, t0=step.t0, t1=step.t1,
-                      action=step.action, collided=step.collided, true_delta=step.true_delta,
-                      imu=imu, wheel=wheel, info=step.info)
-
-
-def _darken_obs(obs: Observation, dark: frozenset[Modality]) -> Observation:
-    rgb = np.zeros_like(obs.rgb) if Modality.RGB in dark else obs.rgb
-    depth = np.zeros_like(obs.depth) if Modality.DEPTH in dark else obs.depth
-    return Observation(t=obs.t, rgb=rgb, depth=depth)
-
-
-def darken_inputs(step: StepResult, dark: frozenset[Modality]) -> StepResult:
-    """A copy of `step` with the `dark` image modalities still delivered but blank: RGB all black,
-    depth all 0 (no return). Unlike `drop_inputs` the frames arrive, so a consumer cannot tell
-    from their shape that the sensor has failed (a covered lens, a dead emitter). IMU and wheel
-    are not image modalities and are left as they are."""
-    if Modality.RGB not in dark and Modality.DEPTH not in dark:
-        return step
-    return StepResult(obs=_darken_obs(step.obs, dark), t0=step.t0, t1=step.t1, action=step.action,
-                      collided=step.collided, true_delta=step.true_delta, imu=step.imu,
-                      wheel=step.wheel, info=step.info)
+           "freeze_inputs", "Faults", "GeodesicField"]
 
 
 class GeodesicField:
@@ -150,7 +78,8 @@ class EpisodeResult:
     (m); goal_error: |estimated - true| goal in the body frame at the end (m). est_cov: (N+1, 3, 3)
     covariance of the estimate over (x, y, yaw) in the episode start frame, for localizers that
     keep one (else None). vo_cov: (N, 3, 3) the VOT's covariance per step (NaN where the step
-    had no VO), for VO and FUSED (else None). shadow_paths / shadow_covs: per shadow mode, its
+    had no VO), for VO and FUSED (else None). health: the fusion's accepted / rejected / late counts
+    per source at the end (WHEEL_IMU and FUSED; else None). shadow_paths / shadow_covs: per shadow mode, its
     (N+1, 3) map-frame path and start-frame covariances (or None), as est_path / est_cov.
     """
 
@@ -170,14 +99,16 @@ class EpisodeResult:
     est_cov: np.ndarray | None = None
     vo_cov: np.ndarray | None = None
     dark: list[str] = field(default_factory=list)
+    frozen: list[str] = field(default_factory=list)
+    health: dict[str, dict] | None = None
     shadow_paths: dict[str, np.ndarray] = field(default_factory=dict)
     shadow_covs: dict[str, np.ndarray | None] = field(default_factory=dict)
 
     def summary(self) -> dict:
         """JSON-ready: everything but the paths."""
         return {"episode_id": self.episode_id, "scene_seed": self.scene_seed, "mode": self.mode,
-                "drop": self.drop, "dark": self.dark, **asdict(self.metrics), "ate": self.ate,
-                "goal_error": self.goal_error}
+                "drop": self.drop, "dark": self.dark, "frozen": self.frozen, **asdict(self.metrics),
+                "ate": self.ate, "goal_error": self.goal_error, "health": self.health}
 
 
 _FRONT_ENDS: dict = {}
@@ -206,16 +137,19 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
                 policy_config: PolicyConfig | None = None, max_steps: int = MAX_EPISODE_STEPS, *,
                 drop_at: int = 0, backend: str = "ekf", checkpoint=None,
                 dark: frozenset[Modality] = frozenset(), dark_at: int = 0,
+                freeze: frozenset[Modality] = frozenset(), freeze_at: int = 0,
                 shadows: tuple[LocalizationMode, ...] = ()) -> EpisodeResult:
     """Run one episode to STOP or `max_steps` in `env` (a `PointNavEnv`) and score it.
 
     `drop` takes those modalities away from localization from step `drop_at` on (0: the whole
     episode); `dark` blanks those image modalities (black RGB, zero depth, still delivered) from
-    step `dark_at` on; `backend` is the fusion backend of WHEEL_IMU and FUSED; `checkpoint` the
+    step `dark_at` on; `freeze` repeats those image modalities' frame of step `freeze_at` from
+    then on (a stuck camera); `backend` is the fusion backend of WHEEL_IMU and FUSED; `checkpoint` the
     VOT of VO and FUSED (None: the shipped one). The policy's own depth map never loses anything.
 
     `shadows`: further localization modes fed the very same inputs every step without steering
     the robot, to compare estimators on identical data (their paths land in `shadow_paths`)."""
+    faults = Faults(frozenset(drop), drop_at, frozenset(dark), dark_at, frozenset(freeze), freeze_at)
     obs = env.reset(episode)
     start = np.asarray(episode.start, dtype=float)
     goal_start = se2.inverse_transform_point(start, episode.goal)  # the PointGoal reading at reset
@@ -235,6 +169,7 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
     covs = [localizer.covariance()]
     vo_covs = []
     vo_mode = mode in (LocalizationMode.VO, LocalizationMode.FUSED)
+    frozen: Observation | None = None
     collided = False
     collisions_at = []
     for k in range(max_steps):
@@ -248,14 +183,7 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
             for k_ in shadow_paths:
                 shadow_paths[k_].append(shadow_paths[k_][-1])
             break
-        # Localization loses the dropped and darkened modalities; the policy never does. The
-        # previous frame is darkened with the step's schedule, so the first dark step already
-        # pairs two blank frames, like a drop.
-        seen_step, seen_prev = step, obs
-        if k >= dark_at and dark:
-            seen_step, seen_prev = darken_inputs(seen_step, dark), _darken_obs(seen_prev, dark)
-        if k >= drop_at and drop:
-            seen_step, seen_prev = drop_inputs(seen_step, drop), drop_inputs_obs(seen_prev, drop)
+        seen_step, seen_prev, frozen = faults.view(k, step, obs, frozen)
         localizer.update(seen_step, seen_prev)
         est_path.append(se2.compose(start, localizer.pose()))
         covs.append(localizer.covariance())
@@ -287,7 +215,8 @@ def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[M
         true_path=true_path, est_path=est_path, shortest_path=field_.shortest_path(start[:2]),
         start=tuple(episode.start), goal=tuple(episode.goal), collisions_at=collisions_at,
         est_cov=stack_covs(covs), vo_cov=np.array(vo_covs).reshape(-1, 3, 3) if vo_mode else None,
-        dark=sorted(m.value for m in dark), shadow_paths={k: np.array(v) for k, v in shadow_paths.items()},
+        health=localizer.health(), dark=sorted(m.value for m in dark), frozen=sorted(m.value for m in freeze),
+        shadow_paths={k: np.array(v) for k, v in shadow_paths.items()},
         shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()})
 
 
@@ -309,6 +238,6 @@ def _process_env(config: SimConfig):
 
 def run_task(task: tuple) -> EpisodeResult:
     """Pool entry point: (episode, mode, drop, sim_config, policy_config, max_steps, options), with
-    options a dict of run_episode's keyword arguments (drop_at, backend, checkpoint)."""
+    options a dict of run_episode's keyword arguments (drop_at, dark, freeze, backend, ...)."""
     episode, mode, drop, sim_config, policy_config, max_steps, options = task
     return run_episode(_process_env(sim_config), episode, mode, drop, policy_config, max_steps, **options)

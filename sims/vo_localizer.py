@@ -41,7 +41,13 @@ def default_checkpoint() -> Path:
 class VoFrontEnd:
     """Runs the VOT on one step: (prev_obs, step) -> (increment (3,), covariance 3x3) or None."""
 
-    def __init__(self, checkpoint: str | Path | None = None, model: Any | None = None) -> None:
+    def __init__(self, checkpoint: str | Path | None = None, model: Any | None = None,
+                 reject_stale: bool = True) -> None:
+        """`reject_stale`: a modality whose two frames are bit-identical is treated as absent for
+        that step. A live sensor never repeats a frame exactly (noise alone changes it), so an
+        exact repeat is a stuck driver, and the VOT would read it as "no image motion"."""
+        self.reject_stale = reject_stale
+        self.stale_steps = 0
         if model is None:
             import torch
 
@@ -52,9 +58,13 @@ class VoFrontEnd:
         self.model = model
         self.last_modalities: tuple[str, ...] = ()
 
-    @staticmethod
-    def _present(a: np.ndarray, b: np.ndarray) -> bool:
-        return a is not None and b is not None and a.size > 0 and b.size > 0
+    def _present(self, a: np.ndarray, b: np.ndarray) -> bool:
+        if a is None or b is None or a.size == 0 or b.size == 0:
+            return False
+        if self.reject_stale and a.shape == b.shape and np.array_equal(a, b):
+            self.stale_steps += 1
+            return False
+        return True
 
     def _fit(self, img: np.ndarray) -> np.ndarray:
         """Centre-crop rows so the frame has the model's aspect ratio before it is resized: the

@@ -28,7 +28,11 @@ def test_darken_keeps_shapes_and_blanks_only_the_named_modalities(env):
     env.reset(ep)
     step = env.step(Action.FORWARD)
     dark = darken_inputs(step, frozenset({Modality.RGB}))
-    assert dark.obs.rgb.shape == step.obs.rgb.shape and not dark.obs.rgb.any()
+    assert dark.obs.rgb.shape == step.obs.rgb.shape and dark.obs.rgb.dtype == np.uint8
+    assert 1.0 < dark.obs.rgb.mean() < 5.0 and np.mean(dark.obs.rgb == 0) > 0.4  # black + read noise
+    np.testing.assert_array_equal(darken_inputs(step, frozenset({Modality.RGB})).obs.rgb, dark.obs.rgb)
+    later = env.step(Action.LEFT)
+    assert not np.array_equal(darken_inputs(later, frozenset({Modality.RGB})).obs.rgb, dark.obs.rgb)
     assert dark.obs.depth is step.obs.depth
     assert step.obs.rgb.any()  # the original is untouched
     both = darken_inputs(step, frozenset({Modality.RGB, Modality.DEPTH}))
@@ -71,3 +75,51 @@ def test_fusion_weighs_an_unsure_vo_down_when_rgb_goes_dark(env):
     fused, raw = final_yaw_error(r.est_path), final_yaw_error(r.shadow_paths["vo"])
     assert fused < np.radians(10.0), np.degrees(fused)
     assert raw > 3.0 * fused, (np.degrees(raw), np.degrees(fused))
+
+
+def test_freeze_repeats_the_last_frame_and_the_stuck_camera_is_set_aside(env):
+    """RGB and depth stick at step 5. Fed two identical frames, the VOT would fall back to its
+    action prior with a confident covariance; the front end sees the exact repeat (a live sensor's
+    noise never repeats) and treats the modality as absent, so the fusion carries on with gyro +
+    wheels, while raw VO composes the action prior and drifts."""
+    from sims.faults import freeze_inputs
+    from sims.vo_localizer import VoFrontEnd
+
+    ep = episode_list(Split.VAL, 1, seed=3)[0]
+    env.reset(ep)
+    a, b = env.step(Action.FORWARD), env.step(Action.LEFT)
+    stuck = freeze_inputs(b, a.obs, frozenset({Modality.RGB}))
+    assert stuck.obs.rgb is a.obs.rgb and stuck.obs.depth is b.obs.depth and stuck.t1 == b.t1
+
+    k = 5
+    r = run_episode(env, ep, LocalizationMode.FUSED, max_steps=40, freeze=frozenset({Modality.RGB, Modality.DEPTH}),
+                    freeze_at=k, shadows=(LocalizationMode.VO, LocalizationMode.WHEEL_IMU))
+    assert r.frozen == ["depth", "rgb"] and r.summary()["frozen"] == ["depth", "rgb"]
+    assert r.health["vo"]["accepted"] + r.health["vo"]["rejected"] == k
+    assert np.all(np.isfinite(r.vo_cov[:k])) and np.all(np.isnan(r.vo_cov[k:]))
+    n = len(r.vo_cov)
+    fused_err = np.hypot(*(r.est_path[n, :2] - r.true_path[n, :2]))
+    vo_err = np.hypot(*(r.shadow_paths["vo"][n, :2] - r.true_path[n, :2]))
+    assert vo_err > 2.0 * fused_err, (vo_err, fused_err)
+
+    front = VoFrontEnd(model=_shipped_model())
+    step = env.step(Action.FORWARD)
+    same = freeze_inputs(step, step.obs, frozenset({Modality.RGB, Modality.DEPTH}))
+    assert front.predict(same, step.obs, action_only=False) is None and front.stale_steps == 2
+    trusting = VoFrontEnd(model=front.model, reject_stale=False)
+    assert trusting.predict(same, step.obs, action_only=False) is not None
+
+
+def _shipped_model():
+    from vo_model import load_checkpoint, shipped_checkpoint
+
+    return load_checkpoint(shipped_checkpoint())[0]
+
+
+def test_faults_validate_their_arguments():
+    from sims.faults import Faults
+
+    with pytest.raises(ValueError, match="dark_at"):
+        Faults(dark=frozenset({Modality.RGB}), dark_at=-1)
+    with pytest.raises(ValueError, match="freeze"):
+        Faults(freeze=frozenset({Modality.IMU}))

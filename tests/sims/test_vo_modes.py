@@ -74,3 +74,25 @@ def test_run_cli_with_vo_modes_and_a_mid_episode_drop(checkpoint, tmp_path):
     report = json.loads((tmp_path / "results.json").read_text())
     assert set(report["summary"]) == {"vo", "fused"}
     assert report["drop"] == ["rgb"] and report["drop_at"] == 4 and report["backend"] == "fixed_lag"
+
+
+def test_run_cli_with_rgb_going_dark_and_the_default_modes(checkpoint, tmp_path):
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "sims"))
+    import run as run_cli
+
+    sys.path.pop(0)
+    assert run_cli.parse_args([]).localization == ["oracle", "blind", "vo", "fused"]
+    argv = ["--episodes", "1", "--max-steps", "8", "--localization", "vo", "fused", "--drop", "depth",
+            "--dark", "rgb", "--dark-at", "3", "--checkpoint", str(checkpoint), "--out", str(tmp_path), "--no-plots"]
+    assert run_cli.main(argv) == 0
+    report = json.loads((tmp_path / "results.json").read_text())
+    assert report["dark"] == ["rgb"] and report["dark_at"] == 3 and report["drop"] == ["depth"]
+    assert all(row["dark"] == ["rgb"] for row in report["episodes_detail"])
+    for bad in (["--dark", "imu"], ["--dark", "sonar"], ["--dark-at", "-1"]):
+        with pytest.raises(SystemExit) as exc:
+            run_cli.parse_args(bad)
+        assert exc.value.code == 2
