@@ -12,11 +12,14 @@ nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("torch")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
-SMALL = {"NB_EPISODES": "2", "NB_MAX_STEPS": "40", "NB_DARK_AT": "10"}
+SMALL = {"NB_EPISODES": "2", "NB_MAX_STEPS": "40", "NB_DARK_AT": "10", "NB_SAMPLES": "150"}
+# What each notebook must print and how many figures it must draw (on the small settings).
+EXPECTED = {"fused_vs_raw_vo.ipynb": (("final position error fused", "VOT yaw std", "mean NEES"), 4),
+            "vot_inside.ipynb": (("val pairs at", "mean NEES with RGB+depth", "layer 0:"), 3)}
 
 
-def test_there_are_notebooks():
-    assert [p.name for p in NOTEBOOKS if p.name == "fused_vs_raw_vo.ipynb"]
+def test_every_notebook_is_checked():
+    assert sorted(p.name for p in NOTEBOOKS) == sorted(EXPECTED)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
@@ -36,8 +39,9 @@ def test_notebook_executes(path, monkeypatch):
     client = nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                                      resources={"metadata": {"path": str(path.parent)}})
     client.execute()
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
-    assert "final position error fused" in text
-    assert "VOT yaw std" in text
-    images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if "image/png" in o.get("data", {})]
-    assert len(images) >= 4  # trajectories, error bands, NEES, the dark-RGB episode
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    text = "".join(o.get("text", "") for o in outputs)
+    phrases, figures = EXPECTED[path.name]
+    for phrase in phrases:
+        assert phrase in text, f"{path.name} did not print {phrase!r}"
+    assert sum("image/png" in o.get("data", {}) for o in outputs) >= figures
