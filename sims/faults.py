@@ -6,7 +6,7 @@ on. The policy's own depth map never sees a fault; only the localizer's inputs c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Iterable
 
@@ -19,7 +19,7 @@ __all__ = ["Modality", "parse_drop", "drop_inputs", "drop_inputs_obs", "darken_i
 
 
 class Modality(str, Enum):
-    """Inputs that `--drop` can take away from localization (never from the policy's mapping)."""
+    """Inputs a fault can take from localization (never from the policy's mapping)."""
 
     RGB = "rgb"
     DEPTH = "depth"
@@ -66,9 +66,7 @@ def drop_inputs(step: StepResult, drop: frozenset[Modality]) -> StepResult:
     wheel = step.wheel
     if Modality.WHEEL in drop:
         wheel = type(wheel)(t0=wheel.t0, t1=wheel.t1, distance=math.nan, dyaw=math.nan)
-    return StepResult(obs=obs, t0=step.t0, t1=step.t1,
-                      action=step.action, collided=step.collided, true_delta=step.true_delta,
-                      imu=imu, wheel=wheel, info=step.info)
+    return replace(step, obs=obs, imu=imu, wheel=wheel)
 
 
 DARK_READ_NOISE = 0.02  # std of a dark frame's read noise, in units of full scale (about 5 of 255)
@@ -96,9 +94,7 @@ def darken_inputs(step: StepResult, dark: frozenset[Modality]) -> StepResult:
     sensor has failed. IMU and wheel are not image modalities and are left as they are."""
     if Modality.RGB not in dark and Modality.DEPTH not in dark:
         return step
-    return StepResult(obs=_darken_obs(step.obs, dark), t0=step.t0, t1=step.t1, action=step.action,
-                      collided=step.collided, true_delta=step.true_delta, imu=step.imu,
-                      wheel=step.wheel, info=step.info)
+    return replace(step, obs=_darken_obs(step.obs, dark))
 
 
 def _freeze_obs(obs: Observation, frozen: Observation, freeze: frozenset[Modality]) -> Observation:
@@ -112,9 +108,7 @@ def freeze_inputs(step: StepResult, frozen: Observation, freeze: frozenset[Modal
     whose driver keeps publishing its last image): fresh stamps, stale pixels."""
     if Modality.RGB not in freeze and Modality.DEPTH not in freeze:
         return step
-    return StepResult(obs=_freeze_obs(step.obs, frozen, freeze), t0=step.t0, t1=step.t1, action=step.action,
-                      collided=step.collided, true_delta=step.true_delta, imu=step.imu,
-                      wheel=step.wheel, info=step.info)
+    return replace(step, obs=_freeze_obs(step.obs, frozen, freeze))
 
 
 @dataclass(frozen=True)

@@ -25,9 +25,10 @@ from sims.types import Observation, StepResult
 
 __all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint", "VO_INFLATION"]
 
-# Variance factors (x, y, yaw) on the VOT's covariance before fusion. The learned covariance is
-# calibrated step by step, but its errors are correlated from step to step (the same walls, the
-# same textures), which a filter that takes them as independent would over-trust.
+# Variance factors (x, y, yaw) on the VOT's covariance before fusion, for a VO whose errors are
+# correlated from step to step (a filter that takes them as independent over-trusts it). The
+# shipped VOT needs none: on 12-16 train episodes, 4 on yaw alone (0.36 -> 0.43 m), and 2-4 on x, y
+# with 25 on yaw, all raised the fused end-point error.
 VO_INFLATION = (1.0, 1.0, 1.0)
 
 
