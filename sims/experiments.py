@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from sims.cli import check_episode_args, require_checkpoint
 from sims.localization import LocalizationMode
 from sims.runner import Modality
 from sims.types import Split
@@ -199,25 +200,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    if args.workers < 1:
-        ap.error("--workers must be >= 1")
-    if not 1 <= args.max_steps <= 500:
-        ap.error("--max-steps must be in 1..500 (Habitat's limit is 500)")
-    try:
-        from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
-    except ImportError:
-        ap.error("the experiment needs the VO model: pip install '.[vo]'")
-    checkpoints = {"inv": Path(args.checkpoint) if args.checkpoint else shipped_checkpoint()}
+    check_episode_args(ap, args)
+    checkpoints = {"inv": require_checkpoint(ap, "--checkpoint", args.checkpoint)}
     if args.noinv_checkpoint != "none":
-        checkpoints["noinv"] = (Path(args.noinv_checkpoint) if args.noinv_checkpoint
-                                else shipped_checkpoint("vot_tiny_noinv"))
-    for key, path in checkpoints.items():
-        tensors, sidecar = checkpoint_paths(path)
-        if not (tensors.is_file() and sidecar.is_file()):
-            flag = "--checkpoint" if key == "inv" else "--noinv-checkpoint"
-            ap.error(f"{flag}: no VOT checkpoint at {tensors} (+ {sidecar.name})")
+        checkpoints["noinv"] = require_checkpoint(ap, "--noinv-checkpoint", args.noinv_checkpoint,
+                                                  shipped="vot_tiny_noinv")
     rows = default_rows(tuple(checkpoints))
     if args.rows:
         names = {r.name: r for r in rows}

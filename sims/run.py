@@ -76,16 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from sims.cli import check_episode_args, require_checkpoint
     from sims.runner import Modality, parse_drop
 
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.episodes < 1:
-        ap.error("--episodes must be >= 1")
-    if args.workers < 1:
-        ap.error("--workers must be >= 1")
-    if not 1 <= args.max_steps <= 500:
-        ap.error("--max-steps must be in 1..500 (Habitat's limit is 500)")
+    check_episode_args(ap, args)
     modes = []
     for name in args.localization:
         try:
@@ -99,13 +95,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.drop_at < 0:
         ap.error("--drop-at must be >= 0")
     if any(m in VO_MODES for m in modes):
-        try:
-            from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
-        except ImportError:
-            ap.error("--localization vo/fused need the VO model: pip install '.[vo]'")
-        tensors, sidecar = checkpoint_paths(args.checkpoint or shipped_checkpoint())
-        if not (tensors.is_file() and sidecar.is_file()):
-            ap.error(f"--checkpoint: no VOT checkpoint at {tensors} (+ {sidecar.name})")
+        require_checkpoint(ap, "--checkpoint", args.checkpoint)
     try:
         args.drop_set = parse_drop(args.drop)
     except ValueError as e:
