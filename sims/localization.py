@@ -178,8 +178,9 @@ def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") ->
     # The per-episode calibration error and the mean slip are systematic: over N steps they add
     # up N-fold, where the white per-step noise the filter assumes adds up sqrt(N)-fold. Inflating
     # them by sqrt(N) at a typical episode length keeps the filter from over-trusting the wheels
-    # over an episode (measured on train episodes: end-point error 0.52 m with the plain sum of
-    # the per-step terms, 0.33 m with this).
+    # over an episode. Measured open loop on 12-16 train episodes, together with the lateral term
+    # below: fused end-point error 0.52 m with the plain sum and a 1 cm/m lateral term, 0.33 m
+    # with both.
     # Heading is different: left and right turns cancel most of a heading scale error, and the
     # wheels' heading is what makes the gyro bias observable, so it keeps the plain per-step sum.
     inflate = math.sqrt(TYPICAL_FORWARD_STEPS)
@@ -190,7 +191,8 @@ def estimator_config_for(sim_config: Any | None = None, backend: str = "ekf") ->
     lateral = 0.0
     if act.enabled:
         f = act.forward
-        lateral = act.multiplier * math.hypot(f.translation_mean[1], math.sqrt(f.translation_var[1])) / sim.robot.forward_step
+        side = math.hypot(f.translation_mean[1], math.sqrt(f.translation_var[1]))
+        lateral = act.multiplier * side / sim.robot.forward_step
     return EstimatorConfig(backend=backend,
                            gyro_noise_density=max(imu.gyro_noise_density, 1e-6),
                            gyro_bias_sigma=max(imu.gyro_bias_init_std, 1e-6),
