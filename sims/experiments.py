@@ -194,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default="results/experiments", help="output folder (default results/experiments)")
     ap.add_argument("--readme", default=None, metavar="PATH",
                     help="also write the table into this README between its experiment markers")
+    ap.add_argument("--no-run", action="store_true",
+                    help="run nothing: write the table from the episodes OUT/episodes.jsonl already "
+                         "holds (rows still missing episodes are marked incomplete)")
     return ap
 
 
@@ -235,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     # Episode-major order: a run cut short leaves every row with about the same episodes.
     for ep in episodes:
         for row in rows:
-            if (row.name, ep.episode_id) not in done:
+            if (row.name, ep.episode_id) not in done and not args.no_run:
                 options = {"backend": args.backend,
                            "checkpoint": str(checkpoints[row.model]) if row.model else None}
                 todo.append((row.name, (ep, row.mode, row.drop, config, None, args.max_steps, options)))

@@ -55,6 +55,11 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
     assert experiments.main(argv) == 0
     assert (out / "table.md").read_text() == table
 
+    # --no-run writes the table from what is there: a row without episodes is marked incomplete.
+    assert experiments.main(argv[:-4] + ["vo (inv)", "--out", str(out), "--no-run"]) == 0
+    assert (out / "episodes.jsonl").read_text().splitlines() == lines
+    assert "| vo (inv) (incomplete) | 0 |" in (out / "table.md").read_text()
+
     # Other settings in the same folder are refused, not mixed in.
     with pytest.raises(SystemExit) as exc:
         experiments.main(["--episodes", "2", "--max-steps", "30", "--rows", "oracle", "--out", str(out)])
