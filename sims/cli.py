@@ -1,22 +1,65 @@
-"""Argument checks shared by `sims/run.py` and `python -m sims.experiments`: each failure is an
-argparse error (exit status 2) that names the flag."""
+"""Arguments and checks shared by `sims/run.py`, `python -m sims.experiments` and
+`python -m sims.collect`: each failure is an argparse error (exit status 2) that names the flag."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from sims.executor import RAY_INSTALL_HINT, Executor, ExecutorUnavailable, import_ray
 from sims.measures import MAX_EPISODE_STEPS
 
-__all__ = ["check_episode_args", "require_checkpoint"]
+__all__ = ["FUSION_BACKENDS", "add_executor_args", "check_episode_args", "check_executor_args",
+           "fusion_backend", "require_checkpoint"]
+
+FUSION_BACKENDS = ("ekf", "isam2", "fixed_lag")
+
+
+def fusion_backend(text: str) -> str:
+    """argparse type of --backend (the fusion backend), which points a user who meant the
+    executor of the episodes to --executor."""
+    if text in FUSION_BACKENDS:
+        return text
+    hint = " (where the episodes run is --executor local|ray)" if text in ("local", "ray") else ""
+    raise argparse.ArgumentTypeError(f"invalid fusion backend {text!r}: choose from "
+                                     f"{', '.join(FUSION_BACKENDS)}{hint}")
+
+
+def add_executor_args(ap: argparse.ArgumentParser, unit: str) -> None:
+    """--executor, --ray-address and --workers; `unit` names what one task is (episode, shard)."""
+    ap.add_argument("--executor", choices=[e.value for e in Executor], default=Executor.LOCAL.value,
+                    help=f"where the {unit}s run: 'local' (this machine, --workers processes) or "
+                         f"'ray' (Ray tasks, one per {unit}; needs {RAY_INSTALL_HINT}). Results do "
+                         "not depend on it (default local)")
+    ap.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="with --executor ray: the cluster to join, e.g. 'auto' on a node of a "
+                         "cluster started with `ray start`, or ray://HEAD:10001 (default: "
+                         "$RAY_ADDRESS, else a local Ray instance)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help=f"local: processes (default 1); ray: the most {unit}s in flight at once "
+                         "(default: every CPU of the Ray instance)")
+
+
+def check_executor_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--workers >= 1; --ray-address only with --executor ray; Ray importable when asked for."""
+    if args.workers is not None and args.workers < 1:
+        ap.error("--workers must be >= 1")
+    args.executor = Executor(args.executor)
+    if args.executor is not Executor.RAY:
+        if args.ray_address is not None:
+            ap.error("--ray-address needs --executor ray")
+        return
+    try:
+        import_ray()
+    except ExecutorUnavailable as err:
+        ap.error(f"--executor ray: {err}")
 
 
 def check_episode_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    """--episodes >= 1, --workers >= 1, --max-steps within Habitat's limit."""
+    """--episodes >= 1, --max-steps within Habitat's limit, and the executor arguments."""
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
-    if args.workers < 1:
-        ap.error("--workers must be >= 1")
+    check_executor_args(ap, args)
     if not 1 <= args.max_steps <= MAX_EPISODE_STEPS:
         ap.error(f"--max-steps must be in 1..{MAX_EPISODE_STEPS} (Habitat's limit is {MAX_EPISODE_STEPS})")
 

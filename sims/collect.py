@@ -9,8 +9,8 @@ STOP is never stored.
 
 Work is split into shards of `--shard-size` samples. Shard k depends only on (seed, split, k) and
 the parameters: it draws its own scenes from the split's seed range and its own noise, so shards
-run in parallel (`--workers`), the output is the same for any worker count, and a re-run skips the
-shards already written. Each shard is written under a temporary name and renamed when complete,
+run in parallel (`--workers` processes, or one Ray task each with `--executor ray`), the output is
+the same for any executor and worker count, and a re-run skips the shards already written. Each shard is written under a temporary name and renamed when complete,
 so an interrupted run leaves only whole shards (and temporary files that the next run removes).
 """
 
@@ -31,10 +31,12 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from sims.cli import add_executor_args, check_executor_args
 from sims.config import SimConfig
 from sims.dataset import (DEPTH_SCALE, EPISODE_STRIDE, IMAGE_FIELDS, MANIFEST_NAME, SCHEMA_VERSION,
                           field_shapes, file_sha256)
 from sims.episodes import geodesic_distance_map, sample_distance_map, sample_episode
+from sims.executor import Executor, run_unordered
 from sims.scene import scene_geometry, scene_seeds
 from sims.types import Action, OccupancyGrid, Split
 
@@ -317,6 +319,13 @@ def _pool_task(args: tuple[str, CollectParams, ShardJob]) -> dict:
     return write_shard(Path(out), params, job, progress=_report)
 
 
+def _shard_task(args: tuple[str, CollectParams, ShardJob]) -> dict:
+    """One shard as a Ray task: written where the task runs, so on a cluster OUT must be a
+    folder every node mounts."""
+    out, params, job = args
+    return write_shard(Path(out), params, job)
+
+
 def _write_manifest(out: Path, params: CollectParams, entries: dict[int, dict], planned: int) -> dict:
     shards = [entries[k] for k in sorted(entries)]
     manifest = {
@@ -332,12 +341,18 @@ def _write_manifest(out: Path, params: CollectParams, entries: dict[int, dict], 
     return manifest
 
 
-def collect(params: CollectParams, out: str | os.PathLike, workers: int = 1, progress: bool = True) -> dict:
+def collect(params: CollectParams, out: str | os.PathLike, workers: int | None = 1, progress: bool = True,
+            executor: Executor | str = Executor.LOCAL, address: str | None = None) -> dict:
     """Write the collection `params` into `out` and return its manifest. Complete shards already
-    there are kept; stale temporary files are removed first."""
+    there are kept; stale temporary files are removed first.
+
+    `executor` LOCAL runs `workers` processes (None: 1); RAY runs one Ray task per shard, at most
+    `workers` at once (None: every CPU of the Ray instance), on the cluster at `address` (see
+    sims.executor.run_unordered) -- there `out` must be a folder every node mounts."""
     from tqdm import tqdm
 
-    if workers < 1:
+    executor = Executor(executor)
+    if workers is not None and workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -370,7 +385,9 @@ def collect(params: CollectParams, out: str | os.PathLike, workers: int = 1, pro
     bar = tqdm(total=params.samples, initial=sum(e["samples"] for e in entries.values()), unit="sample",
                desc=f"collect {params.split}", disable=not progress, dynamic_ncols=True)
     try:
-        if workers == 1 or len(todo) <= 1:
+        if executor is Executor.RAY and todo:
+            _run_ray(out, params, todo, workers, address, bar, entries, len(plan))
+        elif workers is None or workers == 1 or len(todo) <= 1:
             for job in todo:
                 entries[job.index] = write_shard(out, params, job, progress=bar.update)
                 _write_manifest(out, params, entries, len(plan))
@@ -379,6 +396,19 @@ def collect(params: CollectParams, out: str | os.PathLike, workers: int = 1, pro
     finally:
         bar.close()
     return _write_manifest(out, params, entries, len(plan))
+
+
+def _run_ray(out: Path, params: CollectParams, todo: list[ShardJob], workers: int | None,
+             address: str | None, bar, entries: dict[int, dict], planned: int) -> None:
+    tasks = [(os.fspath(out.resolve()), params, job) for job in todo]
+    for _, entry in run_unordered(_shard_task, tasks, Executor.RAY, workers, address):
+        if not (out / entry["file"]).is_file():
+            raise RuntimeError(f"shard {entry['file']} was written by a Ray worker where {os.fspath(out)!r} "
+                               "is not this machine's folder: on a cluster, --out must be a folder "
+                               "every node mounts")
+        entries[entry["index"]] = entry
+        _write_manifest(out, params, entries, planned)
+        bar.update(entry["samples"])
 
 
 def _run_pool(out: Path, params: CollectParams, todo: list[ShardJob], workers: int, bar,
@@ -446,14 +476,14 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Each sample: rgb_t, depth_t (uint16 mm), rgb_t1, depth_t1, action, true increment "
                "(dx, dy, dyaw; REP-103, body frame at t0), collided, IMU samples, wheel reading, pose_t0, "
                "scene_seed, episode_id, step; read it back with sims.dataset.VoDataset(DIR). Example: "
-               "python -m sims.collect --split train --samples 100000 --out data/vo_train --workers 2")
+               "python -m sims.collect --split train --samples 100000 --out data/vo_train --workers 2 "
+               "(on a Ray cluster: --executor ray --ray-address auto, with --out on a shared folder)")
     add = parser.add_argument
     add("--split", required=True, choices=[s.value for s in Split],
         help="which split's scene seeds to use (train 0-9999, val 10000-10999, test 11000-11999)")
     add("--samples", required=True, type=_positive, help="total number of samples (actions)")
     add("--out", required=True, type=Path, help="output directory (created if needed)")
-    add("--workers", type=_positive, default=1,
-        help="parallel worker processes, one shard at a time each (default: 1)")
+    add_executor_args(parser, "shard")
     add("--shard-size", type=_positive, default=1000,
         help="samples per shard, the unit of work and of resuming (default: 1000)")
     add("--seed", type=_non_negative, default=0,
@@ -474,13 +504,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    check_executor_args(parser, args)
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {os.fspath(args.out)!r} exists and is not a directory")
     params = CollectParams(split=args.split, samples=args.samples, shard_size=args.shard_size, seed=args.seed,
                            width=args.size[0], height=args.size[1], noise_free=args.noise_free,
                            episodes_per_scene=args.episodes_per_scene, compression=args.compression)
     try:
-        manifest = collect(params, args.out, workers=args.workers, progress=not args.quiet)
+        manifest = collect(params, args.out, workers=args.workers, progress=not args.quiet,
+                           executor=args.executor, address=args.ray_address)
     except CollectionMismatch as err:
         parser.error(str(err))
     print(f"{manifest['samples']} samples in {len(manifest['shards'])} shards -> {os.fspath(args.out)}",

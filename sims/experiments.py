@@ -1,6 +1,7 @@
 """The modality-drop experiment of the paper's Table 1, in this world.
 
     python -m sims.experiments --episodes 100 --workers 2
+    python -m sims.experiments --episodes 1000 --executor ray --ray-address auto   # a Ray cluster
 
 runs every row (a localization mode, the modalities it loses, the VOT checkpoint) on one fixed list
 of episodes and writes OUT/table.md (the Markdown table the README includes), OUT/table.json
@@ -15,14 +16,13 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sims.cli import check_episode_args, require_checkpoint
+from sims.cli import FUSION_BACKENDS, add_executor_args, check_episode_args, fusion_backend, require_checkpoint
 from sims.localization import LocalizationMode
 from sims.runner import Modality
 from sims.types import Split
@@ -116,7 +116,9 @@ def _load_done(path: Path, settings: dict) -> dict[tuple[str, int], dict]:
     return done
 
 
-def _task(args_tuple):
+def _task(args_tuple: tuple) -> tuple[str, dict]:
+    """(row name, run_task's task) -> (row name, the episode's summary): the unit each worker or
+    Ray task runs."""
     from sims.runner import run_task
 
     row_name, task = args_tuple
@@ -187,10 +189,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "'none' leaves its rows out")
     ap.add_argument("--rows", nargs="+", metavar="ROW", default=None,
                     help="only these rows, by name as in the table (default: all)")
-    ap.add_argument("--backend", choices=["ekf", "isam2", "fixed_lag"], default="ekf",
+    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
                     help="fusion backend of wheel_imu and fused (default ekf)")
     ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
-    ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    add_executor_args(ap, "episode")
     ap.add_argument("--out", default="results/experiments", help="output folder (default results/experiments)")
     ap.add_argument("--readme", default=None, metavar="PATH",
                     help="also write the table into this README between its experiment markers")
@@ -223,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from sims.config import SimConfig
     from sims.episodes import episode_list
+    from sims.executor import run_unordered
 
     settings = _settings(args, checkpoints)
     out = Path(args.out)
@@ -255,13 +258,10 @@ def main(argv: list[str] | None = None) -> int:
             os.fsync(log.fileno())
             bar.update()
 
-        if args.workers == 1:
-            for item in todo:
-                record(*_task(item))
-        elif todo:
-            with mp.get_context("spawn").Pool(args.workers) as pool:
-                for row_name, summary in pool.imap_unordered(_task, todo):
-                    record(row_name, summary)
+        if todo:
+            for _, (row_name, summary) in run_unordered(_task, todo, args.executor, args.workers,
+                                                        args.ray_address):
+                record(row_name, summary)
     bar.close()
     ids = [ep.episode_id for ep in episodes]
     summaries = row_summaries(rows, done, ids)

@@ -6,9 +6,10 @@ Examples:
   python sims/run.py --localization vo fused --drop depth --out runs/no_depth
   python sims/run.py --localization vo fused --drop depth --dark rgb --dark-at 30  # RGB goes black
   python sims/run.py --localization vo fused --freeze rgb,depth --freeze-at 30     # camera sticks
+  python sims/run.py --episodes 200 --executor ray --ray-address auto               # on a Ray cluster
 
 Writes DIR/results.json (per-episode measures and the per-mode means) and one top-down PNG per
-episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --workers.
+episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --executor or --workers.
 """
 
 from __future__ import annotations
@@ -25,10 +26,10 @@ if __package__ in (None, ""):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import multiprocessing as mp  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from sims.cli import FUSION_BACKENDS, add_executor_args, fusion_backend  # noqa: E402
 from sims.localization import LocalizationMode  # noqa: E402
 from sims.types import Split  # noqa: E402
 
@@ -64,11 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "stuck camera): rgb, depth, or rgb,depth")
     ap.add_argument("--freeze-at", type=int, default=0, metavar="K",
                     help="the step the --freeze modalities stick (default 0)")
-    ap.add_argument("--backend", choices=["ekf", "isam2", "fixed_lag"], default="ekf",
+    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
                     help="fusion backend of wheel_imu and fused (default ekf)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
-    ap.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    add_executor_args(ap, "episode")
     ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
     ap.add_argument("--out", default="runs/latest", help="output folder (default runs/latest)")
     ap.add_argument("--no-plots", action="store_true", help="skip the per-episode PNGs")
@@ -142,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from sims.config import SimConfig
     from sims.episodes import episode_list
+    from sims.executor import run_unordered
     from sims.runner import run_task
     from sims.scene import scene_geometry
 
@@ -155,17 +157,11 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    results = []
+    results = [None] * len(tasks)
     bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    if args.workers == 1:
-        for task in tasks:
-            results.append(run_task(task))
-            bar.update()
-    else:
-        with mp.get_context("spawn").Pool(args.workers) as pool:
-            for r in pool.imap(run_task, tasks):
-                results.append(r)
-                bar.update()
+    for index, result in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
+        results[index] = result
+        bar.update()
     bar.close()
     summary = summarize(results)
     report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,

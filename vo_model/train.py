@@ -7,6 +7,10 @@ invariance). Randomness is a function of (seed, epoch) for the sample order and 
 the per-step draws, so a resumed run continues exactly where it stopped. ``OUT/last.*`` is the
 resumable checkpoint (written atomically at every epoch end and at a stop), ``OUT/best.*`` the
 model with the lowest validation loss, ``OUT/log.csv`` the losses per epoch.
+
+``torchrun --nproc-per-node N -m vo_model.train ...`` trains with DistributedDataParallel (gloo on
+the CPU, nccl on GPUs): each rank takes its part of every global batch of ``--batch-size``
+samples, rank 0 logs and saves (see vo_model.distributed).
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from .augment import mirror, swap_pairs
 from .checkpoint import checkpoint_paths, load_training_state, save_checkpoint
 from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
 from .data import VODataset
+from .distributed import (DistContext, context_from_env, decision_of_rank0, init_from_env, mean_over_ranks,
+                          rank_part, shutdown)
 from .losses import LossWeights, gaussian_nll, invariance_loss, l2_loss, normalize_target
 from .model import VOT
 
@@ -96,16 +102,18 @@ def _cat(a: Mapping[str, torch.Tensor], b: Mapping[str, torch.Tensor]) -> dict[s
 
 
 def compute_loss(model: VOT, batch: Mapping[str, torch.Tensor], modalities: Sequence[str],
-                 weights: LossWeights, invariance: bool = True) -> dict[str, torch.Tensor]:
+                 weights: LossWeights, invariance: bool = True,
+                 net: torch.nn.Module | None = None) -> dict[str, torch.Tensor]:
     """Loss terms on `batch` (needs "delta"): l2, nll, inv (inverse consistency of time-swapped
-    turn pairs, in units of the turn target std) and their weighted sum "loss"."""
+    turn pairs, in units of the turn target std) and their weighted sum "loss". `net` is the
+    module to run forward, when it is not `model` itself (its DistributedDataParallel wrapper)."""
     action = batch["action"].long()
     n = action.shape[0]
     turn_idx = torch.nonzero((action == 2) | (action == 3)).squeeze(1)
     full: Mapping[str, torch.Tensor] = batch
     if invariance and turn_idx.numel():
         full = _cat(batch, swap_pairs(batch, turn_idx))
-    out = model(full, modalities)
+    out = (net or model)(full, modalities)
     with torch.autocast(device_type=out.mean.device.type, enabled=False):
         return _loss_terms(model, out, full, n, turn_idx, weights, invariance)
 
@@ -167,8 +175,15 @@ LOG_FIELDS = ["epoch", "step", "lr", "train_loss", "train_l2", "train_nll", "tra
 
 def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: str | os.PathLike,
           tcfg: TrainConfig, resume: bool = False, progress: bool = True,
-          metadata: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run (or resume) training; returns a summary (epochs done, best validation loss, stop)."""
+          metadata: dict[str, Any] | None = None, dist_ctx: DistContext | None = None) -> dict[str, Any]:
+    """Run (or resume) training; returns a summary (epochs done, best validation loss, stop).
+
+    With `dist_ctx` of a joined process group (vo_model.distributed.init_from_env), this process
+    trains its part of every global batch of `tcfg.batch_size` under DistributedDataParallel;
+    only rank 0 logs, validates and saves, and the summary's best_val is rank 0's."""
+    ctx = dist_ctx or DistContext()
+    main_rank = ctx.is_main
+    progress = progress and main_rank
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start_time = time.monotonic()
@@ -177,6 +192,8 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
     model.to(device)
     n = len(train_data)
     bsz = min(tcfg.batch_size, n)
+    if bsz % ctx.world_size:
+        raise ValueError(f"batch size {bsz} does not split evenly over {ctx.world_size} processes")
     steps_per_epoch = max(1, n // bsz)
     total_steps = steps_per_epoch * tcfg.epochs
     opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
@@ -194,19 +211,31 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
         order = np.random.default_rng([tcfg.seed, 7]).permutation(n)
         for i in range(min(tcfg.norm_batches, steps_per_epoch)):
             model.update_normalization(train_data.batch(order[i * bsz:(i + 1) * bsz], device))
+    net: torch.nn.Module = model
+    if ctx.enabled:
+        from torch.nn.parallel import DistributedDataParallel
+
+        # find_unused_parameters: a step with one modality leaves the other's tokenizer unused
+        # (torch warns once that the first step had none; later steps do).
+        net = DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None,
+                                      find_unused_parameters=True)
     weights = tcfg.weights()
     budget_s = None if tcfg.time_budget_min is None else 60.0 * tcfg.time_budget_min
     log_path = out / "log.csv"
     new_log = not log_path.is_file() or not resume
     meta = {"train_config": asdict(tcfg), **(metadata or {})}
+    if ctx.enabled:
+        meta["distributed"] = {"world_size": ctx.world_size, "backend": ctx.backend}
 
     def save(path: Path, with_state: bool, extra: dict[str, Any] | None = None) -> None:
+        if not main_rank:
+            return
         ts = dict(state, elapsed_s=state["elapsed_s"] + time.monotonic() - start_time)
         save_checkpoint(path, model, metadata={**meta, **(extra or {}), "train_state": ts},
                         optimizer=opt if with_state else None,
                         train_state=ts if with_state else None)
 
-    with open(log_path, "w" if new_log else "a", newline="") as logf:
+    with (open(log_path, "w" if new_log else "a", newline="") if main_rank else open(os.devnull, "w")) as logf:
         writer = csv.DictWriter(logf, fieldnames=LOG_FIELDS)
         if new_log:
             writer.writeheader()
@@ -228,17 +257,19 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
                 gstep = epoch * steps_per_epoch + s
                 rng = np.random.default_rng([tcfg.seed, 1, gstep])
                 mods = draw_modalities(rng, model.config, tcfg.modality_probs, tcfg.vector_prob)
-                batch = train_data.batch(perm[s * bsz:(s + 1) * bsz], device)
+                batch = train_data.batch(rank_part(perm[s * bsz:(s + 1) * bsz], ctx), device)
                 if tcfg.mirror:
-                    batch = mirror(batch, torch.from_numpy(rng.random(bsz) < 0.5).to(device))
+                    # drawn for the whole global batch, so every rank's part is what one process would draw
+                    flip = rank_part(rng.random(bsz) < 0.5, ctx)
+                    batch = mirror(batch, torch.from_numpy(flip).to(device))
                 lr = lr_at(gstep, total_steps, tcfg.lr, tcfg.warmup_frac)
                 for g in opt.param_groups:
                     g["lr"] = lr
                 with _autocast(tcfg.device):
-                    terms = compute_loss(model, batch, mods, weights, tcfg.invariance)
+                    terms = compute_loss(model, batch, mods, weights, tcfg.invariance, net=net)
                 opt.zero_grad(set_to_none=True)
                 terms["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.clip)
+                torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.clip)  # of the rank-averaged gradient
                 opt.step()
                 for k in sums:
                     sums[k] += float(terms[k].detach())
@@ -247,7 +278,8 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix(loss=f"{sums['loss'] / count:.3f}", lr=f"{lr:.1e}")
-                if budget_s is not None and time.monotonic() - start_time >= budget_s:
+                if budget_s is not None and decision_of_rank0(time.monotonic() - start_time >= budget_s,
+                                                              ctx, device):
                     stopped = True
                     break
                 if time.monotonic() - last_save >= 60.0 * tcfg.checkpoint_every_min:
@@ -255,13 +287,16 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
                     last_save = time.monotonic()
             if bar is not None:
                 bar.close()
+            if count:
+                sums = {k: v * count for k, v in mean_over_ranks({k: v / count for k, v in sums.items()},
+                                                                  ctx, device).items()}
             row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
                                    "lr": f"{lr_at(max(0, state['global_step'] - 1), total_steps, tcfg.lr, tcfg.warmup_frac):.3e}",
                                    "stopped": int(stopped)}
             row.update({f"train_{k}": f"{v / max(count, 1):.5f}" for k, v in sums.items()})
             if not stopped:
                 state.update(epoch=epoch + 1, step_in_epoch=0)
-                if val_data is not None and len(val_data):
+                if val_data is not None and len(val_data) and main_rank:
                     v = validate(model, val_data, tcfg)
                     row.update({k: f"{x:.5f}" for k, x in v.items()})
                     if state["best_val"] is None or v["val_loss"] < state["best_val"]:
@@ -338,7 +373,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="read at most this many samples")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
+    try:
+        world = context_from_env().world_size
+        if args.batch_size % world:
+            ap.error(f"--batch-size {args.batch_size} must be a multiple of the {world} processes "
+                     "(it is the global batch, split evenly over them)")
+        ctx, device = init_from_env(args.device)
+    except ValueError as err:
+        ap.error(str(err))
+    try:
+        return _run(args, ctx, device)
+    finally:
+        shutdown(ctx)
 
+
+def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
+    quiet = args.quiet or not ctx.is_main
     torch.manual_seed(args.seed)
     out = Path(args.out)
     if args.resume:
@@ -351,12 +401,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.pretrained and not args.resume:
         from .pretrained import load_pretrained
         rep = load_pretrained(model, args.pretrained)
-        print(f"pretrained: {len(rep['loaded'])} tensors loaded, {len(rep['skipped'])} skipped",
-              file=sys.stderr)
+        if not quiet:
+            print(f"pretrained: {len(rep['loaded'])} tensors loaded, {len(rep['skipped'])} skipped",
+                  file=sys.stderr)
     w, h = config.frame_width, config.frame_height
-    data = VODataset.load(args.data, w, h, progress=not args.quiet, limit=args.limit)
+    data = VODataset.load(args.data, w, h, progress=not quiet, limit=args.limit)
     if args.val_data:
-        val = VODataset.load(args.val_data, w, h, progress=not args.quiet)
+        val = VODataset.load(args.val_data, w, h, progress=not quiet)
     else:
         data, val = data.split_by_scene(args.val_fraction)
     loss = asdict(LossWeights(nll=args.nll_weight, beta=args.beta, invariance=args.inv_weight))
@@ -364,13 +415,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                        weight_decay=args.weight_decay, seed=args.seed,
                        modality_probs=args.modality_probs, invariance=not args.no_invariance,
                        mirror=not args.no_mirror, time_budget_min=args.time_budget,
-                       device=args.device, loss=loss)
-    if not args.quiet:
+                       device=device, loss=loss)
+    if not quiet:
+        procs = f", {ctx.world_size} processes ({ctx.backend})" if ctx.enabled else ""
         print(f"{config.name}: {model.num_parameters() / 1e6:.2f}M parameters, {len(data)} train / "
-              f"{len(val)} val samples", file=sys.stderr)
-    summary = train(model, data, val, out, tcfg, resume=args.resume, progress=not args.quiet,
-                    metadata={"data": [os.path.basename(os.path.normpath(d)) for d in args.data]})
-    print(f"done: {summary}")
+              f"{len(val)} val samples{procs}", file=sys.stderr)
+    summary = train(model, data, val, out, tcfg, resume=args.resume, progress=not quiet,
+                    metadata={"data": [os.path.basename(os.path.normpath(d)) for d in args.data]},
+                    dist_ctx=ctx)
+    if ctx.is_main:
+        print(f"done: {summary}")
     return 0
 
 
