@@ -28,6 +28,7 @@ from sims.episodes import (
     sample_episode,
     save_episodes,
 )
+from sims.executor import Executor, ExecutorUnavailable, run_unordered
 from sims.robot import ActuationNoise, Motion, Robot, compose, nominal_delta, relative, wrap_angle
 from sims.scene import (
     FloorPlan,
@@ -57,13 +58,14 @@ from sims.types import (
 
 __all__ = [
     "Action", "ActuationNoise", "ActuationNoiseConfig", "CameraConfig", "CameraIntrinsics",
-    "DepthNoise", "DepthNoiseConfig", "Episode", "FloorPlan", "Furniture", "FurnitureKind", "Imu",
+    "DepthNoise", "DepthNoiseConfig", "Episode", "Executor", "ExecutorUnavailable", "FloorPlan",
+    "Furniture", "FurnitureKind", "Imu",
     "ImuConfig", "ImuSamples", "Motion", "MotionNoise", "Observation", "OccupancyGrid", "PointNavEnv",
     "RgbNoise", "RgbNoiseConfig", "RgbdCamera", "Robot", "RobotConfig", "Scene", "SceneConfig",
     "SimConfig", "Split", "StepResult", "TextureKind", "WheelConfig", "WheelEncoders", "WheelReading",
     "compose", "episode_list", "episode_seed", "generate_floor_plan", "geodesic_distance",
     "geodesic_distance_map", "inflated_grid", "keep_probability", "largest_component",
     "load_episodes", "make_texture", "nominal_delta", "occupancy_grid", "relative",
-    "sample_distance_map", "sample_episode", "save_episodes", "scene_geometry", "scene_seeds",
-    "split_of_seed", "wrap_angle",
+    "run_unordered", "sample_distance_map", "sample_episode", "save_episodes", "scene_geometry",
+    "scene_seeds", "split_of_seed", "wrap_angle",
 ]

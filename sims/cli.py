@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from sims.executor import RAY_INSTALL_HINT, Executor, ExecutorUnavailable, import_ray
+from sims.executor import Executor, ExecutorUnavailable, import_ray
 from sims.measures import MAX_EPISODE_STEPS
 
 __all__ = ["FUSION_BACKENDS", "add_executor_args", "check_episode_args", "check_executor_args",
@@ -29,11 +29,11 @@ def add_executor_args(ap: argparse.ArgumentParser, unit: str) -> None:
     """--executor, --ray-address and --workers; `unit` names what one task is (episode, shard)."""
     ap.add_argument("--executor", choices=[e.value for e in Executor], default=Executor.LOCAL.value,
                     help=f"where the {unit}s run: 'local' (this machine, --workers processes) or "
-                         f"'ray' (Ray tasks, one per {unit}; needs {RAY_INSTALL_HINT}). Results do "
-                         "not depend on it (default local)")
+                         f"'ray' (Ray tasks, one per {unit}; needs the distributed extra: "
+                         "pip install '.[distributed]'). Results do not depend on it (default local)")
     ap.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="with --executor ray: the cluster to join, e.g. 'auto' on a node of a "
-                         "cluster started with `ray start`, or ray://HEAD:10001 (default: "
+                         "cluster started with `ray start`, or HEAD_IP:6379 (default: "
                          "$RAY_ADDRESS, else a local Ray instance)")
     ap.add_argument("--workers", type=int, default=None,
                     help=f"local: processes (default 1); ray: the most {unit}s in flight at once "

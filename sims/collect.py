@@ -10,8 +10,9 @@ STOP is never stored.
 Work is split into shards of `--shard-size` samples. Shard k depends only on (seed, split, k) and
 the parameters: it draws its own scenes from the split's seed range and its own noise, so shards
 run in parallel (`--workers` processes, or one Ray task each with `--executor ray`), the output is
-the same for any executor and worker count, and a re-run skips the shards already written. Each shard is written under a temporary name and renamed when complete,
-so an interrupted run leaves only whole shards (and temporary files that the next run removes).
+the same for any executor and worker count, and a re-run skips the shards already written. Each
+shard is written under a temporary name and renamed when complete, so an interrupted run leaves
+only whole shards (and temporary files that the next run removes).
 """
 
 from __future__ import annotations

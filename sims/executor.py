@@ -64,7 +64,7 @@ def run_unordered(fn: Callable[[T], R], items: Iterable[T], executor: Executor |
     depend only on its argument. `workers`: processes for LOCAL (default 1: everything runs in
     this process, in order); for RAY the most tasks in flight at once (default: every CPU the Ray
     instance has) and, when this call starts the local instance itself, its CPU count.
-    `address`: the Ray cluster to join ("auto", "ray://head:10001", ...); None joins the one in
+    `address`: the Ray cluster to join ("auto", "HEAD_IP:6379", ...); None joins the one in
     the RAY_ADDRESS environment variable, else starts a local instance for this call.
     An exception in a task is raised here, and tasks not yet started are cancelled.
     """
