@@ -1,5 +1,6 @@
 """DistributedDataParallel training: a 2-process gloo run started by torchrun takes the same steps
-as one process (same losses, same weights up to float reduction order), and its checkpoint loads."""
+as one process (same losses, same weights up to float reduction order), its checkpoint loads, and
+a run stopped by the time budget resumes on both ranks to the same weights."""
 
 from __future__ import annotations
 
@@ -92,3 +93,16 @@ def test_two_gloo_processes_train_like_one_and_save_a_loadable_checkpoint(tmp_pa
     trained, _ = load_checkpoint(tmp_path / "ddp" / "last")
     a, b = reference.state_dict(), trained.state_dict()
     assert max(float((a[k] - b[k]).abs().max()) for k in a) < 1e-4
+
+    # Stopped by the time budget after one step (rank 0's clock decides for both ranks), then
+    # resumed by both ranks from rank 0's checkpoint: the same weights as the uninterrupted run.
+    cut = [*args, "--out", str(tmp_path / "cut")]
+    done = _torchrun(2, [*cut, "--time-budget", "0.00001"])
+    assert done.returncode == 0, done.stderr[-3000:]
+    state = json.loads((tmp_path / "cut" / "last.json").read_text())["train_state"]
+    assert (state["epoch"], state["step_in_epoch"]) == (0, 1)
+    done = _torchrun(2, [*cut, "--resume"])
+    assert done.returncode == 0, done.stderr[-3000:]
+    resumed, _ = load_checkpoint(tmp_path / "cut" / "last")
+    c = resumed.state_dict()
+    assert max(float((b[k] - c[k]).abs().max()) for k in b) < 1e-6
