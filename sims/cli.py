@@ -9,8 +9,8 @@ from pathlib import Path
 from sims.executor import Executor, ExecutorUnavailable, import_ray
 from sims.measures import MAX_EPISODE_STEPS
 
-__all__ = ["FUSION_BACKENDS", "add_executor_args", "check_episode_args", "check_executor_args",
-           "fusion_backend", "require_checkpoint"]
+__all__ = ["FUSION_BACKENDS", "add_backend_arg", "add_executor_args", "check_episode_args",
+           "check_executor_args", "fusion_backend", "require_checkpoint"]
 
 FUSION_BACKENDS = ("ekf", "isam2", "fixed_lag")
 
@@ -23,6 +23,12 @@ def fusion_backend(text: str) -> str:
     hint = " (where the episodes run is --executor local|ray)" if text in ("local", "ray") else ""
     raise argparse.ArgumentTypeError(f"invalid fusion backend {text!r}: choose from "
                                      f"{', '.join(FUSION_BACKENDS)}{hint}")
+
+
+def add_backend_arg(ap: argparse.ArgumentParser) -> None:
+    """--backend: the fusion backend of the wheel_imu and fused modes."""
+    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
+                    help="fusion backend of wheel_imu and fused (default ekf)")
 
 
 def add_executor_args(ap: argparse.ArgumentParser, unit: str) -> None:

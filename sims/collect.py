@@ -342,7 +342,7 @@ def _write_manifest(out: Path, params: CollectParams, entries: dict[int, dict], 
     return manifest
 
 
-def collect(params: CollectParams, out: str | os.PathLike, workers: int | None = 1, progress: bool = True,
+def collect(params: CollectParams, out: str | os.PathLike, workers: int | None = None, progress: bool = True,
             executor: Executor | str = Executor.LOCAL, address: str | None = None) -> dict:
     """Write the collection `params` into `out` and return its manifest. Complete shards already
     there are kept; stale temporary files are removed first.

@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from sims.cli import FUSION_BACKENDS, add_executor_args, check_episode_args, fusion_backend, require_checkpoint
+from sims.cli import add_backend_arg, add_executor_args, check_episode_args, require_checkpoint
 from sims.localization import LocalizationMode
 from sims.runner import Modality
 from sims.types import Split
@@ -189,8 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "'none' leaves its rows out")
     ap.add_argument("--rows", nargs="+", metavar="ROW", default=None,
                     help="only these rows, by name as in the table (default: all)")
-    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
-                    help="fusion backend of wheel_imu and fused (default ekf)")
+    add_backend_arg(ap)
     ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
     add_executor_args(ap, "episode")
     ap.add_argument("--out", default="results/experiments", help="output folder (default results/experiments)")

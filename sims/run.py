@@ -29,7 +29,7 @@ import json  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from sims.cli import FUSION_BACKENDS, add_executor_args, fusion_backend  # noqa: E402
+from sims.cli import add_backend_arg, add_executor_args  # noqa: E402
 from sims.localization import LocalizationMode  # noqa: E402
 from sims.types import Split  # noqa: E402
 
@@ -65,8 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "stuck camera): rgb, depth, or rgb,depth")
     ap.add_argument("--freeze-at", type=int, default=0, metavar="K",
                     help="the step the --freeze modalities stick (default 0)")
-    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
-                    help="fusion backend of wheel_imu and fused (default ekf)")
+    add_backend_arg(ap)
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
     add_executor_args(ap, "episode")
