@@ -45,9 +45,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--repeats must be >= 1 and --steps in 1..500")
     import torch
 
-    from sims.runner import _front_end
+    from sims.runner import cached_front_end
 
-    _front_end(None)  # load the VOT before timing
+    cached_front_end(None)  # load the VOT before timing
     torch.set_num_threads(args.threads)
     env = PointNavEnv(SimConfig())
     episode = episode_list("val", 1, seed=0)[0]

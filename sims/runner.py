@@ -24,8 +24,8 @@ from sims.measures import MAX_EPISODE_STEPS, EpisodeMetrics, TrajectoryRecorder,
 from sims.policy import MapPlanPolicy, PolicyConfig
 from sims.types import Action, Episode, Observation, OccupancyGrid
 
-__all__ = ["Modality", "parse_drop", "EpisodeResult", "run_episode", "drop_inputs", "darken_inputs",
-           "freeze_inputs", "Faults", "GeodesicField"]
+__all__ = ["Modality", "parse_drop", "EpisodeResult", "cached_front_end", "run_episode", "drop_inputs",
+           "darken_inputs", "freeze_inputs", "Faults", "GeodesicField"]
 
 
 class GeodesicField:
@@ -114,8 +114,9 @@ class EpisodeResult:
 _FRONT_ENDS: dict = {}
 
 
-def _front_end(checkpoint):
-    """One loaded VOT per process and checkpoint."""
+def cached_front_end(checkpoint=None):
+    """The VOT front end of `checkpoint` (None: the shipped one), loaded once per process and
+    shared by every episode this process runs (a worker, a Ray task's process)."""
     from sims.vo_localizer import VoFrontEnd
 
     key = None if checkpoint is None else str(checkpoint)
@@ -130,7 +131,7 @@ def _make_localizer(mode: LocalizationMode, env, backend: str = "ekf", checkpoin
     vo = mode in (LocalizationMode.VO, LocalizationMode.FUSED)
     return make_localizer(mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, backend),
-                          front_end=_front_end(checkpoint) if vo else None)
+                          front_end=cached_front_end(checkpoint) if vo else None)
 
 
 def run_episode(env, episode: Episode, mode: LocalizationMode, drop: frozenset[Modality] = frozenset(),

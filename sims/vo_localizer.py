@@ -128,12 +128,12 @@ class FusedLocalizer(WheelImuLocalizer):
     def __init__(self, checkpoint: str | Path | None = None, estimator_config: Any | None = None,
                  front_end: VoFrontEnd | None = None,
                  vo_inflation: tuple[float, float, float] = VO_INFLATION) -> None:
-        super().__init__(estimator_config)
-        self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)
         inflation = np.asarray(vo_inflation, dtype=float)
         if inflation.shape != (3,) or not np.all(np.isfinite(inflation)) or np.any(inflation <= 0.0):
             raise ValueError(f"vo_inflation must be three positive variance factors (x, y, yaw), got {vo_inflation!r}")
         self._vo_scale = np.sqrt(inflation)
+        super().__init__(estimator_config)
+        self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)  # loads the VOT
         self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:

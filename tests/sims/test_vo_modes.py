@@ -96,3 +96,13 @@ def test_run_cli_with_rgb_going_dark_and_the_default_modes(checkpoint, tmp_path)
         with pytest.raises(SystemExit) as exc:
             run_cli.parse_args(bad)
         assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("inflation", [(1.0, 1.0), (1.0, 0.0, 1.0), (1.0, -2.0, 1.0), (1.0, float("nan"), 1.0)])
+def test_fused_refuses_a_bad_vo_inflation_before_loading_the_model(inflation):
+    from sims.vo_localizer import FusedLocalizer
+
+    # a checkpoint path that does not exist: the check must come first, with its own message
+    with pytest.raises(ValueError, match="vo_inflation must be three positive variance factors"):
+        FusedLocalizer(checkpoint="no/such/checkpoint", vo_inflation=inflation)
+
