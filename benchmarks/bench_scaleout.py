@@ -64,7 +64,6 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=1200, help="samples per collection (default 1200)")
     parser.add_argument("--shards", type=int, default=8, help="shards per collection (default 8)")
     args = parser.parse_args()
-    import_ray()
     params = CollectParams(split="train", samples=args.samples, shard_size=-(-args.samples // args.shards), seed=0)
     ray = import_ray()
     seconds: dict[str, list[float]] = {name: [] for name in CONFIGS}

@@ -287,9 +287,8 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
                     last_save = time.monotonic()
             if bar is not None:
                 bar.close()
-            if count:
-                sums = {k: v * count for k, v in mean_over_ranks({k: v / count for k, v in sums.items()},
-                                                                  ctx, device).items()}
+            if count:  # every rank ran the same number of steps
+                sums = mean_over_ranks(sums, ctx, device)
             row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
                                    "lr": f"{lr_at(max(0, state['global_step'] - 1), total_steps, tcfg.lr, tcfg.warmup_frac):.3e}",
                                    "stopped": int(stopped)}
