@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from fusion.measurements import FORWARD_STEP, TURN_STEP
+
 __all__ = [
     "ACTIONS",
     "ACTION_NAMES",
@@ -20,6 +22,7 @@ __all__ = [
     "VECTOR_MODALITIES",
     "ALL_MODALITIES",
     "NOMINAL_YAW",
+    "NOMINAL_MOTION",
     "VOConfig",
     "named_config",
     "CONFIG_NAMES",
@@ -31,6 +34,9 @@ ACTION_NAMES = {v: k for k, v in ACTIONS.items()}
 NUM_ACTIONS = 4
 # Nominal yaw of each action in radians (CCW positive); used by the pre-alignment of frame t+1.
 NOMINAL_YAW = (0.0, 0.0, math.radians(30.0), -math.radians(30.0))
+# Nominal SE(2) motion (dx m, dy m, dyaw rad) of each action, for the depth-based pre-warp.
+NOMINAL_MOTION = ((0.0, 0.0, 0.0), (FORWARD_STEP, 0.0, 0.0), (0.0, 0.0, TURN_STEP),
+                  (0.0, 0.0, -TURN_STEP))
 
 IMAGE_MODALITIES = ("rgb", "depth")
 VECTOR_MODALITIES = ("imu", "wheel")
@@ -62,6 +68,9 @@ class VOConfig:
     residual_target: bool = True  # mean = per-action mean + per-action std * output
     prealign: bool = True  # warp frame t+1 by the action's nominal yaw before tokenizing
     prealign_depth_values: bool = True  # also rescale z-depth values of the warped depth frame
+    # With depth in the input, pre-warp frame t+1 by the action's full nominal motion (forward
+    # steps too) through the depth of frame t; without depth, the pure-yaw warp above.
+    prealign_depth: bool = False
     hfov_deg: float = 70.0  # camera horizontal field of view, degrees
     std_min: float = 1e-4  # clamp of the predicted standard deviation, target units (m, rad)
     std_max: float = 1.0
@@ -128,8 +137,12 @@ class VOConfig:
 
 
 _PRESETS: dict[str, dict[str, Any]] = {
-    # What the CPU probe trained: 0.8M parameters, 80x40 frames, channels + conv stem + residual.
+    # What the CPU probe trained: 0.99M parameters, 80x40 frames, channels + conv stem + residual.
     "tiny": dict(),
+    # The CPU recipe after the pre-warp study: 160x80 frames through 4 stride-2 convs (50 tokens
+    # per modality, as tiny), frame t+1 pre-warped by the action's nominal motion through the
+    # depth of frame t (pure yaw without depth), so the network regresses a few-pixel residual.
+    "tiny_warp160": dict(frame_width=160, frame_height=80, stem_layers=4, prealign_depth=True),
     # A step up for a GPU: 160x80 frames (the paper's), wider and deeper, 4 stride-2 convs so the
     # token count stays at 50 per modality.
     "small": dict(frame_width=160, frame_height=80, stem_layers=4, dim=256, depth=6, heads=8,
@@ -144,7 +157,7 @@ CONFIG_NAMES = tuple(_PRESETS)
 
 
 def named_config(name: str, **overrides: Any) -> VOConfig:
-    """A preset ("tiny", "small", "vit_b") with optional field overrides."""
+    """A preset (one of CONFIG_NAMES) with optional field overrides."""
     if name not in _PRESETS:
         raise ValueError(f"unknown config {name!r}; known: {', '.join(CONFIG_NAMES)}")
     return VOConfig(name=name, **{**_PRESETS[name], **overrides})

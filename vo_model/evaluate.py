@@ -24,6 +24,7 @@ import torch
 from .checkpoint import load_checkpoint
 from .config import ACTION_NAMES, IMAGE_MODALITIES
 from .data import VODataset
+from .iterative import iterate
 from .model import VOT
 
 __all__ = ["evaluate", "calibration_metrics", "markdown_table", "main"]
@@ -53,20 +54,25 @@ def _mae(err: np.ndarray) -> list[float]:
 
 @torch.no_grad()
 def predict_all(model: VOT, data: VODataset, modalities: Sequence[str], batch_size: int = 256,
-                device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-    """Means (N, 3) and covariances (N, 3, 3) of `model` on `data` with `modalities`."""
+                device: str = "cpu", iterations: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Means (N, 3) and covariances (N, 3, 3) of `model` on `data` with `modalities`;
+    `iterations` > 1: the iterated pre-warp of vo_model.iterative (image modalities only)."""
     model.eval().to(device)
     means, covs = [], []
     for s in range(0, len(data), batch_size):
         b = data.batch(np.arange(s, min(len(data), s + batch_size)), device)
-        out = model(b, modalities, allow_action_only=not modalities)
-        means.append(out.mean.double().cpu().numpy())
-        covs.append(out.cov.double().cpu().numpy())
+        if iterations > 1 and modalities:
+            mean, cov = iterate(model, b, modalities, iterations)
+        else:
+            out = model(b, modalities, allow_action_only=not modalities)
+            mean, cov = out.mean, out.cov
+        means.append(mean.double().cpu().numpy())
+        covs.append(cov.double().cpu().numpy())
     return np.concatenate(means), np.concatenate(covs)
 
 
 def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | None = None,
-             batch_size: int = 256, device: str = "cpu") -> dict[str, Any]:
+             batch_size: int = 256, device: str = "cpu", iterations: int = 1) -> dict[str, Any]:
     """Metrics per modality subset ("rgb", "depth", "rgb+depth", ...) and action, plus the prior."""
     if subsets is None:
         img = [m for m in model.config.modalities if m in IMAGE_MODALITIES]
@@ -76,10 +82,11 @@ def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | Non
     mu = model.target_mean.double().cpu().numpy()[action]
     sd = model.target_std.double().cpu().numpy()[action]
     prior_cov = np.einsum("ni,ij->nij", sd ** 2, np.eye(3))
-    res: dict[str, Any] = {"samples": len(data), "ideal": IDEAL, "subsets": {}}
+    res: dict[str, Any] = {"samples": len(data), "ideal": IDEAL, "iterations": iterations,
+                           "subsets": {}}
     prior_err = mu - delta
     for sub in subsets:
-        mean, cov = predict_all(model, data, tuple(sub), batch_size, device)
+        mean, cov = predict_all(model, data, tuple(sub), batch_size, device, iterations)
         err = mean - delta
         err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
         per: dict[str, Any] = {}
@@ -127,13 +134,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--batch-size", type=int, default=256)
     ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--iterations", type=int, default=1,
+                    help="passes of the iterated pre-warp (vo_model.iterative); 1: plain forward")
+    ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     args = ap.parse_args(argv)
+    if args.iterations < 1:
+        ap.error("--iterations must be >= 1")
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     model, _ = load_checkpoint(args.checkpoint, map_location=args.device)
     data = VODataset.load(args.data, model.config.frame_width, model.config.frame_height,
                           limit=args.limit)
     subsets = None if args.modalities is None else [tuple(args.modalities.split(","))]
     try:
-        res = evaluate(model, data, subsets, args.batch_size, args.device)
+        res = evaluate(model, data, subsets, args.batch_size, args.device, args.iterations)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from .align import yaw_align
-from .config import (ALL_MODALITIES, IMAGE_MODALITIES, IMU_DIM, NOMINAL_YAW, NUM_ACTIONS,
-                     WHEEL_DIM, VOConfig)
+from .align import motion_align, yaw_align
+from .config import (ALL_MODALITIES, IMAGE_MODALITIES, IMU_DIM, NOMINAL_MOTION, NOMINAL_YAW,
+                     NUM_ACTIONS, WHEEL_DIM, VOConfig)
 from .imageops import depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
 from .normalization import RunningNorm
 from .tokenizers import ImagePairTokenizer, VectorTokenizer, sincos_pos_embed_2d
@@ -182,24 +182,21 @@ class VOT(nn.Module):
         return a.to(self.target_mean.device, torch.long)
 
     # ----------------------------------------------------------------------------- forward
-    def tokens(self, batch: Mapping[str, torch.Tensor], modalities: tuple[str, ...]
-               ) -> torch.Tensor:
-        """Token sequence (B, N, dim): the action token first, then one block per modality."""
+    def tokens(self, batch: Mapping[str, torch.Tensor], modalities: tuple[str, ...],
+               warp_motion: torch.Tensor | None = None) -> torch.Tensor:
+        """Token sequence (B, N, dim): the action token first, then one block per modality.
+        `warp_motion`: see ``forward``."""
         action = self._action(batch)
         bsz = action.shape[0]
         cfg = self.config
         seq = [(self.action_embed(action) + self.type_embed.weight[TYPE_INDEX["action"]])[:, None]]
-        theta = torch.tensor(NOMINAL_YAW, device=action.device)[action]
-        turn = theta != 0
+        frames = {m: self._frames(batch, m, bsz) for m in modalities if m in IMAGE_MODALITIES}
         for m in modalities:
             type_emb = self.type_embed.weight[TYPE_INDEX[m]]
             if m in IMAGE_MODALITIES:
-                a, b = self._frames(batch, m, bsz)
-                if cfg.prealign and bool(turn.any()):
-                    idx = turn.nonzero().squeeze(1)
-                    warped = yaw_align(b[idx], theta[idx], cfg.focal_px,
-                                       rescale_depth=(m == "depth" and cfg.prealign_depth_values))
-                    b = b.index_copy(0, idx, warped)
+                a, b = frames[m]
+                if cfg.prealign:
+                    b = self._prealign(m, b, action, frames.get("depth"), warp_motion)
                 a, b = self.norms[m](a), self.norms[m](b)
                 x = torch.cat([a, b], dim=-2 if cfg.layout == "height" else -3)
                 tok = self.tokenizers[m](x) + self.pos_embed + type_emb
@@ -208,13 +205,47 @@ class VOT(nn.Module):
             seq.append(tok)
         return torch.cat(seq, 1)
 
+    def _prealign(self, m: str, frame_t1: torch.Tensor, action: torch.Tensor,
+                  depth: tuple[torch.Tensor, torch.Tensor] | None,
+                  warp_motion: torch.Tensor | None = None) -> torch.Tensor:
+        """Frame t+1 of modality `m` (B, C, H, W) warped into the view of frame t by the action's
+        nominal motion (or `warp_motion`): through the depth of frame t when the config asks for
+        it and depth is among the inputs, else by the yaw alone."""
+        cfg = self.config
+        is_depth = m == "depth"
+        if warp_motion is None:
+            motion = torch.tensor(NOMINAL_MOTION, device=action.device)[action]
+        else:
+            motion = warp_motion.to(action.device, torch.float32)
+        if cfg.prealign_depth and depth is not None:
+            return motion_align(frame_t1, motion, depth[0][:, 0], cfg.focal_px,
+                                is_depth=is_depth and cfg.prealign_depth_values)
+        if warp_motion is not None:
+            return yaw_align(frame_t1, motion[:, 2], cfg.focal_px,
+                             rescale_depth=is_depth and cfg.prealign_depth_values)
+        theta = torch.tensor(NOMINAL_YAW, device=action.device)[action]
+        turn = theta != 0
+        if not bool(turn.any()):
+            return frame_t1
+        idx = turn.nonzero().squeeze(1)
+        warped = yaw_align(frame_t1[idx], theta[idx], cfg.focal_px,
+                           rescale_depth=is_depth and cfg.prealign_depth_values)
+        return frame_t1.index_copy(0, idx, warped)
+
     def forward(self, batch: Mapping[str, torch.Tensor], modalities: Iterable[str] | None = None,
-                allow_action_only: bool = False) -> VOOutput:
+                allow_action_only: bool = False, warp_motion: torch.Tensor | None = None
+                ) -> VOOutput:
         """Predict the increment and its covariance. `modalities`: which inputs to use (default:
-        every modality of the config present in the batch). Inputs are not modified."""
+        every modality of the config present in the batch). `warp_motion` (B, 3) (dx m, dy m,
+        dyaw rad): pre-warp frame t+1 by this motion instead of the action's nominal one (with
+        config prealign); the output then reads as if the warp had been the nominal one (see
+        ``vo_model.iterative``). Inputs are not modified."""
         mods = self.resolve_modalities(batch, modalities, allow_action_only)
         action = self._action(batch)
-        h = self.encoder(self.tokens(batch, mods))
+        if warp_motion is not None and tuple(warp_motion.shape) != (action.shape[0], 3):
+            raise ValueError(f"warp_motion: expected ({action.shape[0]}, 3), got "
+                             f"{tuple(warp_motion.shape)}")
+        h = self.encoder(self.tokens(batch, mods, warp_motion))
         out = self.head(h[:, 0]).float()
         # The covariance algebra runs in float32 even under mixed precision.
         with torch.autocast(device_type=out.device.type, enabled=False):

@@ -1,0 +1,44 @@
+"""The shipped checkpoints give the outputs they gave when they were trained: new config fields
+and code paths (the depth-based pre-warp) must leave the old presets unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vo_model import load_checkpoint, shipped_checkpoint
+
+# (mean dx m, dy m, dyaw rad), (std dx, dy, dyaw) of vot_tiny on the synthetic pair below, from the
+# code that trained it.
+REFERENCE = {
+    (1, "rgb+depth"): ((0.0769658, 0.0223614, 0.0074145),
+              (0.0502216, 0.0400205, 0.0185282)),
+    (2, "rgb+depth"): ((-0.0104921, 0.0068972, 0.6534805),
+              (0.0179426, 0.0287529, 0.0478028)),
+    (3, "depth"): ((0.0021316, 0.0102566, -0.4405559),
+              (0.0160663, 0.0305623, 0.0460663)),
+    (2, "rgb"): ((-0.0023805, 0.0039657, 0.5726719),
+              (0.0186228, 0.0263197, 0.0180786)),
+}
+
+
+def _pair(h: int, w: int) -> dict[str, np.ndarray]:
+    u = np.arange(w)[None, :]
+    v = np.arange(h)[:, None]
+    rgb0 = (127 + 100 * np.sin(u / 5.0 + v / 7.0))[..., None] * np.array([1.0, 0.8, 0.6])
+    dep0 = (2.0 + 0.02 * u + 0.0 * v).astype(np.float32)
+    return {"rgb_t": rgb0.astype(np.uint8), "rgb_t1": np.roll(rgb0, 3, axis=1).astype(np.uint8),
+            "depth_t": dep0, "depth_t1": np.roll(dep0, 3, axis=1)}
+
+
+@pytest.mark.parametrize("key", sorted(REFERENCE))
+def test_shipped_outputs_are_unchanged(key):
+    model, _ = load_checkpoint(shipped_checkpoint())
+    assert not model.config.prealign_depth
+    action, mods = key
+    pair = _pair(model.config.frame_height, model.config.frame_width)
+    kw = {k: v for k, v in pair.items() if k.split("_")[0] in mods.split("+")}
+    mean, cov = model.predict(action, **kw)
+    ref_mean, ref_std = REFERENCE[key]
+    assert np.allclose(mean, ref_mean, atol=2e-6)
+    assert np.allclose(np.sqrt(np.diag(cov)), ref_std, atol=2e-6)
