@@ -30,15 +30,19 @@ import numpy as np
 import torch
 
 from .augment import mirror, swap_pairs
-from .checkpoint import checkpoint_paths, load_training_state, save_checkpoint
+from .checkpoint import checkpoint_paths, load_checkpoint, load_training_state, save_checkpoint
 from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
 from .data import VODataset
 from .distributed import (DistContext, context_from_env, decision_of_rank0, init_from_env, mean_over_ranks,
                           rank_part, shutdown)
 from .losses import LossWeights, gaussian_nll, invariance_loss, l2_loss, normalize_target
 from .model import VOT
+from .stream import ShardDataset
 
-__all__ = ["TrainConfig", "compute_loss", "draw_modalities", "train", "main", "lr_at"]
+__all__ = ["TrainConfig", "RunOptions", "compute_loss", "draw_modalities", "train", "main", "lr_at"]
+
+# Anything with len(), target_stats() and batch(index, device) as VODataset has them.
+TrainData = VODataset | ShardDataset
 
 PAPER_MODALITY_PROBS = {"rgb": 0.2, "depth": 0.3, "rgb+depth": 0.5}
 
@@ -173,19 +177,60 @@ LOG_FIELDS = ["epoch", "step", "lr", "train_loss", "train_l2", "train_nll", "tra
               "elapsed_s", "stopped"]
 
 
-def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: str | os.PathLike,
-          tcfg: TrainConfig, resume: bool = False, progress: bool = True,
-          metadata: dict[str, Any] | None = None, dist_ctx: DistContext | None = None) -> dict[str, Any]:
-    """Run (or resume) training; returns a summary (epochs done, best validation loss, stop).
+@dataclass
+class RunOptions:
+    """Where and how a training run is driven (what it optimises is TrainConfig)."""
 
-    With `dist_ctx` of a joined process group (vo_model.distributed.init_from_env), this process
-    trains its part of every global batch of `tcfg.batch_size` under DistributedDataParallel;
-    only rank 0 logs, validates and saves, and the summary's best_val is rank 0's."""
-    ctx = dist_ctx or DistContext()
-    main_rank = ctx.is_main
-    progress = progress and main_rank
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path  # run directory: last.*, best.*, log.csv
+    resume: bool = False  # continue from out/last (optimizer, counters, RNG positions)
+    progress: bool = True  # progress bar and per-epoch lines on stderr (rank 0 only)
+    metadata: dict[str, Any] = field(default_factory=dict)  # extra sidecar entries of checkpoints
+    dist_ctx: DistContext = field(default_factory=DistContext)  # process group, if any
+    # A new run normally sets the per-action target statistics and the input normalisation from
+    # the training data; a model initialised from a checkpoint keeps its own.
+    keep_stats: bool = False
+
+
+@dataclass
+class _Run:
+    """The live objects and counters of one training run, shared by its steps."""
+
+    model: VOT
+    net: torch.nn.Module  # what runs forward: the model or its DistributedDataParallel wrapper
+    opt: torch.optim.Optimizer
+    tcfg: TrainConfig
+    opts: RunOptions
+    device: torch.device
+    n: int  # training samples
+    bsz: int  # global batch size
+    steps_per_epoch: int
+    total_steps: int
+    weights: LossWeights
+    budget_s: float | None
+    meta: dict[str, Any]
+    start_time: float  # time.monotonic() at the start of this process's run
+    state: dict[str, Any]  # epoch, step_in_epoch, global_step, best_val, elapsed_s (resumable)
+    last_save: float = 0.0
+
+    @property
+    def ctx(self) -> DistContext:
+        return self.opts.dist_ctx
+
+    def save(self, path: Path, with_state: bool, extra: dict[str, Any] | None = None) -> None:
+        """Checkpoint on rank 0: weights (+ optimizer and counters when `with_state`)."""
+        if not self.ctx.is_main:
+            return
+        ts = dict(self.state, elapsed_s=self.state["elapsed_s"] + time.monotonic() - self.start_time)
+        save_checkpoint(path, self.model, metadata={**self.meta, **(extra or {}), "train_state": ts},
+                        optimizer=self.opt if with_state else None,
+                        train_state=ts if with_state else None)
+
+
+def _setup(model: VOT, train_data: TrainData, tcfg: TrainConfig, opts: RunOptions) -> _Run:
+    """Seed, optimizer, counters; the resumed state, or the target statistics and the input
+    normalisation from the training data for a new run; the DDP wrapper under a process group."""
+    ctx = opts.dist_ctx
+    opts.out.mkdir(parents=True, exist_ok=True)
     start_time = time.monotonic()
     device = torch.device(tcfg.device)
     torch.manual_seed(tcfg.seed)
@@ -195,17 +240,16 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
     if bsz % ctx.world_size:
         raise ValueError(f"batch size {bsz} does not split evenly over {ctx.world_size} processes")
     steps_per_epoch = max(1, n // bsz)
-    total_steps = steps_per_epoch * tcfg.epochs
     opt = torch.optim.AdamW(model.parameters(), lr=tcfg.lr, weight_decay=tcfg.weight_decay)
-    state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "best_val": None,
-             "elapsed_s": 0.0}
-    last = out / "last"
-    if resume:
+    state: dict[str, Any] = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "best_val": None,
+                             "elapsed_s": 0.0}
+    last = opts.out / "last"
+    if opts.resume:
         if not checkpoint_paths(last)[0].is_file():
             raise ValueError(f"--resume: no checkpoint {checkpoint_paths(last)[0]}")
         state.update(load_training_state(last, model, opt))
         model.to(device)
-    else:
+    elif not opts.keep_stats:
         mean, std = train_data.target_stats()
         model.set_target_stats(torch.from_numpy(mean), torch.from_numpy(std))
         order = np.random.default_rng([tcfg.seed, 7]).permutation(n)
@@ -219,103 +263,126 @@ def train(model: VOT, train_data: VODataset, val_data: VODataset | None, out: st
         # (torch warns once that the first step had none; later steps do).
         net = DistributedDataParallel(model, device_ids=[device] if device.type == "cuda" else None,
                                       find_unused_parameters=True)
-    weights = tcfg.weights()
-    budget_s = None if tcfg.time_budget_min is None else 60.0 * tcfg.time_budget_min
-    log_path = out / "log.csv"
-    new_log = not log_path.is_file() or not resume
-    meta = {"train_config": asdict(tcfg), **(metadata or {})}
+    meta = {"train_config": asdict(tcfg), **opts.metadata}
     if ctx.enabled:
         meta["distributed"] = {"world_size": ctx.world_size, "backend": ctx.backend}
+    budget_s = None if tcfg.time_budget_min is None else 60.0 * tcfg.time_budget_min
+    return _Run(model=model, net=net, opt=opt, tcfg=tcfg, opts=opts, device=device, n=n, bsz=bsz,
+                steps_per_epoch=steps_per_epoch, total_steps=steps_per_epoch * tcfg.epochs,
+                weights=tcfg.weights(), budget_s=budget_s, meta=meta, start_time=start_time,
+                state=state, last_save=time.monotonic())
 
-    def save(path: Path, with_state: bool, extra: dict[str, Any] | None = None) -> None:
-        if not main_rank:
-            return
-        ts = dict(state, elapsed_s=state["elapsed_s"] + time.monotonic() - start_time)
-        save_checkpoint(path, model, metadata={**meta, **(extra or {}), "train_state": ts},
-                        optimizer=opt if with_state else None,
-                        train_state=ts if with_state else None)
 
-    with (open(log_path, "w" if new_log else "a", newline="") if main_rank else open(os.devnull, "w")) as logf:
+def _train_epoch(run: _Run, train_data: TrainData) -> tuple[dict[str, float], int, bool]:
+    """The remaining steps of the current epoch. Returns the summed loss terms, the number of
+    steps taken and whether the time budget stopped it (then the epoch is unfinished)."""
+    tcfg, ctx, state, device = run.tcfg, run.ctx, run.state, run.device
+    epoch, bsz = state["epoch"], run.bsz
+    perm = np.random.default_rng([tcfg.seed, epoch]).permutation(run.n)
+    sums = {"loss": 0.0, "l2": 0.0, "nll": 0.0, "inv": 0.0}
+    count = 0
+    stopped = False
+    bar = None
+    if run.opts.progress and ctx.is_main:
+        from tqdm import tqdm
+        bar = tqdm(total=run.steps_per_epoch, initial=state["step_in_epoch"],
+                   desc=f"epoch {epoch + 1}/{tcfg.epochs}", unit="batch", leave=False,
+                   file=sys.stderr)
+    for s in range(state["step_in_epoch"], run.steps_per_epoch):
+        gstep = epoch * run.steps_per_epoch + s
+        rng = np.random.default_rng([tcfg.seed, 1, gstep])
+        mods = draw_modalities(rng, run.model.config, tcfg.modality_probs, tcfg.vector_prob)
+        batch = train_data.batch(rank_part(perm[s * bsz:(s + 1) * bsz], ctx), device)
+        if tcfg.mirror:
+            # drawn for the whole global batch, so every rank's part is what one process would draw
+            flip = rank_part(rng.random(bsz) < 0.5, ctx)
+            batch = mirror(batch, torch.from_numpy(flip).to(device))
+        lr = lr_at(gstep, run.total_steps, tcfg.lr, tcfg.warmup_frac)
+        for g in run.opt.param_groups:
+            g["lr"] = lr
+        with _autocast(tcfg.device):
+            terms = compute_loss(run.model, batch, mods, run.weights, tcfg.invariance, net=run.net)
+        run.opt.zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(run.model.parameters(), tcfg.clip)  # of the rank-averaged gradient
+        run.opt.step()
+        for k in sums:
+            sums[k] += float(terms[k].detach())
+        count += 1
+        state.update(step_in_epoch=s + 1, global_step=gstep + 1)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{sums['loss'] / count:.3f}", lr=f"{lr:.1e}")
+        if run.budget_s is not None and decision_of_rank0(
+                time.monotonic() - run.start_time >= run.budget_s, ctx, device):
+            stopped = True
+            break
+        if time.monotonic() - run.last_save >= 60.0 * tcfg.checkpoint_every_min:
+            run.save(run.opts.out / "last", with_state=True)
+            run.last_save = time.monotonic()
+    if bar is not None:
+        bar.close()
+    if count:  # every rank ran the same number of steps
+        sums = mean_over_ranks(sums, ctx, device)
+    return sums, count, stopped
+
+
+def _end_epoch(run: _Run, val_data: VODataset | None, sums: dict[str, float], count: int,
+               stopped: bool) -> dict[str, Any]:
+    """Close an epoch (or a stop inside one): advance the counters, validate and keep the best
+    model (rank 0), save the resumable checkpoint. Returns the log row."""
+    tcfg, state = run.tcfg, run.state
+    epoch = state["epoch"]
+    last_lr = lr_at(max(0, state["global_step"] - 1), run.total_steps, tcfg.lr, tcfg.warmup_frac)
+    row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
+                           "lr": f"{last_lr:.3e}", "stopped": int(stopped)}
+    row.update({f"train_{k}": f"{v / max(count, 1):.5f}" for k, v in sums.items()})
+    if not stopped:
+        state.update(epoch=epoch + 1, step_in_epoch=0)
+        if val_data is not None and len(val_data) and run.ctx.is_main:
+            v = validate(run.model, val_data, tcfg)
+            row.update({k: f"{x:.5f}" for k, x in v.items()})
+            if state["best_val"] is None or v["val_loss"] < state["best_val"]:
+                state["best_val"] = v["val_loss"]
+                run.save(run.opts.out / "best", with_state=False, extra={"val": v})
+            if run.opts.progress:
+                print(f"epoch {epoch + 1}: train {sums['loss'] / max(count, 1):.4f} val "
+                      f"{v['val_loss']:.4f} MAE dx {v['val_mae_dx_cm']:.2f} cm dy "
+                      f"{v['val_mae_dy_cm']:.2f} cm dyaw {v['val_mae_dyaw_deg']:.2f} deg",
+                      file=sys.stderr)
+        elif state["best_val"] is None:
+            run.save(run.opts.out / "best", with_state=False)
+    row["elapsed_s"] = f"{state['elapsed_s'] + time.monotonic() - run.start_time:.1f}"
+    run.save(run.opts.out / "last", with_state=True)
+    return row
+
+
+def train(model: VOT, train_data: TrainData, val_data: VODataset | None, tcfg: TrainConfig,
+          opts: RunOptions) -> dict[str, Any]:
+    """Run (or resume) training; returns a summary (epochs done, best validation loss, stop).
+
+    With `opts.dist_ctx` of a joined process group (vo_model.distributed.init_from_env), this
+    process trains its part of every global batch of `tcfg.batch_size` under
+    DistributedDataParallel; only rank 0 logs, validates and saves, and the summary's best_val
+    is rank 0's."""
+    run = _setup(model, train_data, tcfg, opts)
+    main_rank = run.ctx.is_main
+    log_path = opts.out / "log.csv"
+    new_log = not log_path.is_file() or not opts.resume
+    mode = "w" if new_log else "a"
+    with (open(log_path, mode, newline="") if main_rank else open(os.devnull, "w")) as logf:
         writer = csv.DictWriter(logf, fieldnames=LOG_FIELDS)
         if new_log:
             writer.writeheader()
         stopped = False
-        last_save = time.monotonic()
         model.train()
-        while state["epoch"] < tcfg.epochs and not stopped:
-            epoch = state["epoch"]
-            perm = np.random.default_rng([tcfg.seed, epoch]).permutation(n)
-            sums = {"loss": 0.0, "l2": 0.0, "nll": 0.0, "inv": 0.0}
-            count = 0
-            bar = None
-            if progress:
-                from tqdm import tqdm
-                bar = tqdm(total=steps_per_epoch, initial=state["step_in_epoch"],
-                           desc=f"epoch {epoch + 1}/{tcfg.epochs}", unit="batch", leave=False,
-                           file=sys.stderr)
-            for s in range(state["step_in_epoch"], steps_per_epoch):
-                gstep = epoch * steps_per_epoch + s
-                rng = np.random.default_rng([tcfg.seed, 1, gstep])
-                mods = draw_modalities(rng, model.config, tcfg.modality_probs, tcfg.vector_prob)
-                batch = train_data.batch(rank_part(perm[s * bsz:(s + 1) * bsz], ctx), device)
-                if tcfg.mirror:
-                    # drawn for the whole global batch, so every rank's part is what one process would draw
-                    flip = rank_part(rng.random(bsz) < 0.5, ctx)
-                    batch = mirror(batch, torch.from_numpy(flip).to(device))
-                lr = lr_at(gstep, total_steps, tcfg.lr, tcfg.warmup_frac)
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                with _autocast(tcfg.device):
-                    terms = compute_loss(model, batch, mods, weights, tcfg.invariance, net=net)
-                opt.zero_grad(set_to_none=True)
-                terms["loss"].backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), tcfg.clip)  # of the rank-averaged gradient
-                opt.step()
-                for k in sums:
-                    sums[k] += float(terms[k].detach())
-                count += 1
-                state.update(step_in_epoch=s + 1, global_step=gstep + 1)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix(loss=f"{sums['loss'] / count:.3f}", lr=f"{lr:.1e}")
-                if budget_s is not None and decision_of_rank0(time.monotonic() - start_time >= budget_s,
-                                                              ctx, device):
-                    stopped = True
-                    break
-                if time.monotonic() - last_save >= 60.0 * tcfg.checkpoint_every_min:
-                    save(last, with_state=True)
-                    last_save = time.monotonic()
-            if bar is not None:
-                bar.close()
-            if count:  # every rank ran the same number of steps
-                sums = mean_over_ranks(sums, ctx, device)
-            row: dict[str, Any] = {"epoch": epoch + 1, "step": state["global_step"],
-                                   "lr": f"{lr_at(max(0, state['global_step'] - 1), total_steps, tcfg.lr, tcfg.warmup_frac):.3e}",
-                                   "stopped": int(stopped)}
-            row.update({f"train_{k}": f"{v / max(count, 1):.5f}" for k, v in sums.items()})
-            if not stopped:
-                state.update(epoch=epoch + 1, step_in_epoch=0)
-                if val_data is not None and len(val_data) and main_rank:
-                    v = validate(model, val_data, tcfg)
-                    row.update({k: f"{x:.5f}" for k, x in v.items()})
-                    if state["best_val"] is None or v["val_loss"] < state["best_val"]:
-                        state["best_val"] = v["val_loss"]
-                        save(out / "best", with_state=False, extra={"val": v})
-                    if progress:
-                        print(f"epoch {epoch + 1}: train {sums['loss'] / max(count, 1):.4f} val "
-                              f"{v['val_loss']:.4f} MAE dx {v['val_mae_dx_cm']:.2f} cm dy "
-                              f"{v['val_mae_dy_cm']:.2f} cm dyaw {v['val_mae_dyaw_deg']:.2f} deg",
-                              file=sys.stderr)
-                elif state["best_val"] is None:
-                    save(out / "best", with_state=False)
-            elapsed = state["elapsed_s"] + time.monotonic() - start_time
-            row["elapsed_s"] = f"{elapsed:.1f}"
-            writer.writerow(row)
+        while run.state["epoch"] < tcfg.epochs and not stopped:
+            sums, count, stopped = _train_epoch(run, train_data)
+            writer.writerow(_end_epoch(run, val_data, sums, count, stopped))
             logf.flush()
-            save(last, with_state=True)
-    return {"epochs_done": state["epoch"], "global_step": state["global_step"],
-            "best_val": state["best_val"], "stopped_by_budget": stopped,
-            "steps_per_epoch": steps_per_epoch}
+    return {"epochs_done": run.state["epoch"], "global_step": run.state["global_step"],
+            "best_val": run.state["best_val"], "stopped_by_budget": stopped,
+            "steps_per_epoch": run.steps_per_epoch}
 
 
 def _parse_probs(text: str) -> dict[str, float]:
@@ -370,6 +437,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--val-fraction", type=float, default=0.1)
     ap.add_argument("--pretrained", default=None, help="local ViT / MultiMAE weights")
     ap.add_argument("--limit", type=int, default=None, help="read at most this many samples")
+    ap.add_argument("--stream", action="store_true",
+                    help="read training frames from the shards per batch instead of loading the "
+                         "collection into memory (for collections larger than memory)")
+    ap.add_argument("--init", default=None, metavar="CHECKPOINT",
+                    help="start from this VOT checkpoint's weights, config, target statistics "
+                         "and normalisation (a new run: fresh optimizer and schedule)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch intra-op threads (default: torch's choice, every core)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -388,15 +463,24 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
     quiet = args.quiet or not ctx.is_main
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     out = Path(args.out)
+    init = args.init is not None and not args.resume
     if args.resume:
         from .checkpoint import _read
         _, sidecar, _ = _read(out / "last")
         config = VOConfig.from_dict(sidecar["config"])
+        model = VOT(config)
+    elif init:
+        if args.set:
+            raise ValueError("--init takes the checkpoint's config; drop --set")
+        model, _ = load_checkpoint(args.init)
+        config = model.config
     else:
         config = named_config(args.config, **_parse_overrides(args.set))
-    model = VOT(config)
+        model = VOT(config)
     if args.pretrained and not args.resume:
         from .pretrained import load_pretrained
         rep = load_pretrained(model, args.pretrained)
@@ -404,7 +488,12 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
             print(f"pretrained: {len(rep['loaded'])} tensors loaded, {len(rep['skipped'])} skipped",
                   file=sys.stderr)
     w, h = config.frame_width, config.frame_height
-    data = VODataset.load(args.data, w, h, progress=not quiet, limit=args.limit)
+    if args.stream:
+        if not args.val_data:
+            raise ValueError("--stream needs --val-data (a scene split needs the data in memory)")
+        data = ShardDataset(args.data, w, h, limit=args.limit)
+    else:
+        data = VODataset.load(args.data, w, h, progress=not quiet, limit=args.limit)
     if args.val_data:
         val = VODataset.load(args.val_data, w, h, progress=not quiet)
     else:
@@ -419,9 +508,12 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
         procs = f", {ctx.world_size} processes ({ctx.backend})" if ctx.enabled else ""
         print(f"{config.name}: {model.num_parameters() / 1e6:.2f}M parameters, {len(data)} train / "
               f"{len(val)} val samples{procs}", file=sys.stderr)
-    summary = train(model, data, val, out, tcfg, resume=args.resume, progress=not quiet,
-                    metadata={"data": [os.path.basename(os.path.normpath(d)) for d in args.data]},
-                    dist_ctx=ctx)
+    metadata: dict[str, Any] = {"data": [os.path.basename(os.path.normpath(d)) for d in args.data]}
+    if init:
+        metadata["init"] = os.path.basename(os.path.normpath(args.init))
+    opts = RunOptions(out=out, resume=args.resume, progress=not quiet, metadata=metadata,
+                      dist_ctx=ctx, keep_stats=init)
+    summary = train(model, data, val, tcfg, opts)
     if ctx.is_main:
         print(f"done: {summary}")
     return 0
