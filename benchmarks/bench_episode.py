@@ -24,12 +24,12 @@ from pathlib import Path
 
 sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 
-from sims.config import SimConfig
-from sims.env import PointNavEnv
-from sims.episodes import episode_list
+from sims.world.config import SimConfig
+from sims.world.env import PointNavEnv
+from sims.nav.episodes import episode_list
 from sims.localization import LocalizationMode
-from sims.policy import PolicyConfig
-from sims.runner import run_episode
+from sims.nav.policy import PolicyConfig
+from sims.experiments.runner import run_episode
 
 MODES = (LocalizationMode.ORACLE, LocalizationMode.FUSED, LocalizationMode.VO)
 
@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--repeats must be >= 1 and --steps in 1..500")
     import torch
 
-    from sims.runner import cached_front_end
+    from sims.localization import cached_front_end
 
     cached_front_end(None)  # load the VOT before timing
     torch.set_num_threads(args.threads)
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         this: dict[LocalizationMode, float] = {}
         for mode in MODES:
             t0 = time.perf_counter()
-            result = run_episode(env, episode, mode, policy_config=never_stop, max_steps=args.steps)
+            result = run_episode(env, episode, mode, max_steps=args.steps, policy_config=never_stop)
             this[mode] = time.perf_counter() - t0
             steps = len(result.true_path) - 1
             if steps != args.steps:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 
-from sims.collect import CollectParams, collect  # noqa: E402
+from sims.data.collection import CollectParams, collect  # noqa: E402
 from sims.executor import Executor, import_ray  # noqa: E402
 
 CONFIGS = {"local x1": (Executor.LOCAL, 1), "local x2": (Executor.LOCAL, 2),
@@ -33,7 +33,7 @@ CONFIGS = {"local x1": (Executor.LOCAL, 1), "local x2": (Executor.LOCAL, 2),
 
 
 def _warm_worker() -> int:
-    import sims.env  # noqa: F401  (what a shard task imports first)
+    import sims.world.env  # noqa: F401  (what a shard task imports first)
 
     time.sleep(1.0)  # held, so that each warm-up task starts its own worker process
     return os.getpid()

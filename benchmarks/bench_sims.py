@@ -5,7 +5,7 @@ Run: python benchmarks/bench_sims.py [--repeats N] [--steps N] [--samples N]
 Baseline: pybullet's TinyRenderer drawing one 341x192 RGB-D frame (`PointNavEnv.render_rgbd`,
 noise-free). Then, each as steps per second and as its cost in baseline renders:
 - a full `PointNavEnv.step` (render, RGB and depth noise, actuation noise, collisions, IMU, wheels);
-- that step plus `MapPlanPolicy` with oracle localization (when sims.policy and sims.localization
+- that step plus `MapPlanPolicy` with oracle localization (when sims.nav.policy and sims.localization
   import);
 and VO collection (`sims.collect`, 160x80 frames) in samples per second with 1 and 2 workers,
 against a 160x80 render. Renders and steps take turns within each of `--repeats` repeats and the
@@ -28,12 +28,12 @@ sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from sims.collect import CollectParams, collect
-from sims.config import SimConfig
-from sims.env import PointNavEnv
-from sims.episodes import episode_list
-from sims.robot import relative
-from sims.types import Action
+from sims.data.collection import CollectParams, collect
+from sims.world.config import SimConfig
+from sims.world.env import PointNavEnv
+from sims.nav.episodes import episode_list
+from sims.world.robot import relative
+from sims.world.types import Action
 
 ACTIONS = (Action.LEFT, Action.LEFT, Action.FORWARD, Action.RIGHT)  # varied views, few collisions
 
@@ -72,7 +72,7 @@ def policy_loop(env: PointNavEnv) -> Callable[[int], None] | None:
     """Env step + MapPlanPolicy.act + OracleLocalizer.update; None if either is not available."""
     try:
         from sims.localization import OracleLocalizer
-        from sims.policy import MapPlanPolicy
+        from sims.nav.policy import MapPlanPolicy
     except ImportError as err:
         print(f"(policy step skipped: {err})")
         return None

@@ -1,10 +1,14 @@
-"""The PyBullet PointGoal world: procedural scenes, a noisy LoCoBot-like robot and its sensors.
+"""The PyBullet PointGoal world: procedural scenes, a noisy LoCoBot-like robot and its sensors,
+navigation, localization, VO data collection and the experiments.
 
-pybullet is imported only when an environment or a scene is built, so geometry, grids and episode
-lists work without it.
+Sub-packages, each importing only those after it: `experiments` (faults, episode runner,
+`sims/run.py`, the modality-drop table) -> `localization`, `nav`, `data` -> `world`;
+`localization` and `nav` never import each other. `sims.executor` (local pool or Ray) is a leaf
+that `data` and `experiments` share. pybullet is imported only when an environment or a scene is
+built, so geometry, grids and episode lists work without it.
 """
 
-from sims.config import (
+from sims.world.config import (
     ActuationNoiseConfig,
     CameraConfig,
     DepthNoiseConfig,
@@ -16,8 +20,7 @@ from sims.config import (
     SimConfig,
     WheelConfig,
 )
-from sims.env import PointNavEnv, episode_seed
-from sims.episodes import (
+from sims.nav.episodes import (
     episode_list,
     geodesic_distance,
     geodesic_distance_map,
@@ -29,8 +32,9 @@ from sims.episodes import (
     save_episodes,
 )
 from sims.executor import Executor, ExecutorUnavailable, run_unordered
-from sims.robot import ActuationNoise, Motion, Robot, compose, nominal_delta, relative, wrap_angle
-from sims.scene import (
+from sims.world.env import PointNavEnv, episode_seed
+from sims.world.robot import ActuationNoise, Motion, Robot, compose, nominal_delta, relative, wrap_angle
+from sims.world.scene import (
     FloorPlan,
     Furniture,
     FurnitureKind,
@@ -42,9 +46,9 @@ from sims.scene import (
     scene_seeds,
     split_of_seed,
 )
-from sims.sensors import DepthNoise, Imu, RgbdCamera, RgbNoise, WheelEncoders
-from sims.textures import TextureKind, make_texture
-from sims.types import (
+from sims.world.sensors import DepthNoise, Imu, RgbdCamera, RgbNoise, WheelEncoders
+from sims.world.textures import TextureKind, make_texture
+from sims.world.types import (
     Action,
     CameraIntrinsics,
     Episode,

@@ -1,5 +1,6 @@
 """Where independent tasks run: this process, a process pool on this machine, or Ray tasks on a
-local Ray instance or a cluster.
+local Ray instance or a cluster, and the command-line arguments that choose one. A leaf of
+sims: data collection and the experiments both use it.
 
 The work handed to an executor is a pure function of its argument (one episode with one
 localization mode, one collection shard), so every executor gives the same results for the same
@@ -9,6 +10,7 @@ the index of its task so that callers can put them back in order.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import multiprocessing as mp
 import os
@@ -17,7 +19,8 @@ from enum import Enum
 from functools import partial
 from typing import Any, TypeVar
 
-__all__ = ["Executor", "ExecutorUnavailable", "RAY_INSTALL_HINT", "import_ray", "run_unordered"]
+__all__ = ["Executor", "ExecutorUnavailable", "RAY_INSTALL_HINT", "import_ray", "run_unordered",
+           "add_executor_args", "check_executor_args"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -120,3 +123,33 @@ def _run_ray(fn: Callable[[T], R], items: Iterable[T], workers: int | None,
             ray.cancel(ref)
         if owns:
             ray.shutdown()
+
+
+def add_executor_args(ap: argparse.ArgumentParser, unit: str) -> None:
+    """--executor, --ray-address and --workers; `unit` names what one task is (episode, shard)."""
+    ap.add_argument("--executor", choices=[e.value for e in Executor], default=Executor.LOCAL.value,
+                    help=f"where the {unit}s run: 'local' (this machine, --workers processes) or "
+                         f"'ray' (Ray tasks, one per {unit}; needs the distributed extra: "
+                         "pip install '.[distributed]'). Results do not depend on it (default local)")
+    ap.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="with --executor ray: the cluster to join, e.g. 'auto' on a node of a "
+                         "cluster started with `ray start`, or HEAD_IP:6379 (default: "
+                         "$RAY_ADDRESS, else a local Ray instance)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help=f"local: processes (default 1); ray: the most {unit}s in flight at once "
+                         "(default: every CPU of the Ray instance)")
+
+
+def check_executor_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--workers >= 1; --ray-address only with --executor ray; Ray importable when asked for."""
+    if args.workers is not None and args.workers < 1:
+        ap.error("--workers must be >= 1")
+    args.executor = Executor(args.executor)
+    if args.executor is not Executor.RAY:
+        if args.ray_address is not None:
+            ap.error("--ray-address needs --executor ray")
+        return
+    try:
+        import_ray()
+    except ExecutorUnavailable as err:
+        ap.error(f"--executor ray: {err}")

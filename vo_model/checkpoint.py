@@ -13,7 +13,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +22,7 @@ from safetensors.torch import load as st_load
 from safetensors.torch import save as st_save
 
 from .config import VOConfig
+from .files import atomic_write
 from .model import VOT
 
 __all__ = ["save_checkpoint", "load_checkpoint", "load_training_state", "checkpoint_paths",
@@ -38,21 +38,6 @@ def checkpoint_paths(path: str | os.PathLike) -> tuple[Path, Path]:
     if p.suffix in (".safetensors", ".json"):
         p = p.with_suffix("")
     return p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _stats_json(model: VOT) -> dict[str, Any]:
@@ -92,8 +77,8 @@ def save_checkpoint(path: str | os.PathLike, model: VOT, metadata: dict[str, Any
         sidecar["train_state"] = train_state
     blob = st_save(tensors, metadata={"format": FORMAT, "version": str(VERSION)})
     sidecar["tensors_sha256"] = hashlib.sha256(blob).hexdigest()
-    _atomic_write(st_path, blob)
-    _atomic_write(js_path, json.dumps(sidecar, indent=1).encode())
+    atomic_write(st_path, blob)
+    atomic_write(js_path, json.dumps(sidecar, indent=1).encode())
     return st_path
 
 

@@ -1,4 +1,5 @@
-"""Reader of the VO pair collections written by ``python -m sims.collect`` (no import of sims).
+"""The in-memory training set of the VO pair collections written by ``python -m sims.collect``
+(format: ``vo_model.schema``, shared with the writer; no import of sims).
 
 A collection is a directory with ``manifest.json`` and HDF5 shards (``<split>-<k:05d>.h5``; other
 ``*.h5`` names are read too when there is no manifest). Per shard, N samples:
@@ -24,6 +25,7 @@ import torch
 
 from .config import IMU_DIM, NUM_ACTIONS
 from .imageops import resize_depth, resize_rgb
+from .schema import DEPTH_SCALE, MANIFEST_NAME, SCHEMA_VERSION, read_manifest
 
 __all__ = ["VODataset", "imu_features", "find_shards", "target_stats", "write_synthetic_collection"]
 
@@ -44,9 +46,9 @@ def find_shards(root: str | os.PathLike) -> list[Path]:
         return [root]
     if not root.is_dir():
         raise ValueError(f"data: {root} is not a directory or shard file")
-    man = root / "manifest.json"
+    man = root / MANIFEST_NAME
     if man.is_file():
-        entries = json.loads(man.read_text()).get("shards", [])
+        entries = read_manifest(root).get("shards", [])
         paths = [root / e["file"] for e in sorted(entries, key=lambda e: e.get("index", 0))]
         missing = [p.name for p in paths if not p.is_file()]
         if missing:
@@ -193,8 +195,8 @@ class VODataset:
         out = {
             "rgb_t": torch.from_numpy(a["rgb_t"][idx]),
             "rgb_t1": torch.from_numpy(a["rgb_t1"][idx]),
-            "depth_t": torch.from_numpy(a["depth_t"][idx].astype(np.float32) / 1000.0),
-            "depth_t1": torch.from_numpy(a["depth_t1"][idx].astype(np.float32) / 1000.0),
+            "depth_t": torch.from_numpy(a["depth_t"][idx].astype(np.float32) / DEPTH_SCALE),
+            "depth_t1": torch.from_numpy(a["depth_t1"][idx].astype(np.float32) / DEPTH_SCALE),
             "action": torch.from_numpy(a["action"][idx]),
             "delta": torch.from_numpy(a["delta"][idx]),
             "imu": torch.from_numpy(a["imu"][idx]),
@@ -236,7 +238,7 @@ def write_synthetic_collection(root: str | os.PathLike, samples: int, width: int
             f["wheel"] = (inc[:, [0, 2]] * 1.02).astype(np.float32)
             f["scene_seed"] = rng.integers(0, scenes, n).astype(np.int32) + 1000
         entries.append({"file": name, "index": k, "samples": n})
-    (root / "manifest.json").write_text(json.dumps(
-        {"schema_version": 1, "split": "train", "complete": True, "samples": samples,
+    (root / MANIFEST_NAME).write_text(json.dumps(
+        {"schema_version": SCHEMA_VERSION, "split": "train", "complete": True, "samples": samples,
          "planned_shards": shards, "shards": entries}, indent=1))
     return root

@@ -19,14 +19,14 @@ import pytest
 pytest.importorskip("pybullet")
 h5py = pytest.importorskip("h5py")
 
-from sims import collect as collect_mod
-from sims.collect import CollectParams, ShortestPathFollower, collect, main, shard_name
-from sims.config import SimConfig
-from sims.dataset import MANIFEST_NAME, VoDataset, field_shapes, open_shards
-from sims.env import PointNavEnv
-from sims.episodes import episode_list
-from sims.scene import scene_geometry, scene_seeds
-from sims.types import Action
+from sims.data import collection as collect_mod
+from sims.data.collection import CollectParams, ShortestPathFollower, collect, main, shard_name
+from sims.world.config import SimConfig
+from vo_model.schema import MANIFEST_NAME, PairCollection, field_shapes, open_shards
+from sims.world.env import PointNavEnv
+from sims.nav.episodes import episode_list
+from sims.world.scene import scene_geometry, scene_seeds
+from sims.world.types import Action
 
 # three shards, so that with two workers one of them writes two shards in turn
 PARAMS = CollectParams(split="train", samples=15, shard_size=5, seed=3, width=64, height=32)
@@ -65,7 +65,7 @@ def one_worker(tmp_path_factory):
 
 
 def test_schema_shapes_dtypes_and_units(one_worker):
-    with VoDataset(one_worker) as ds:
+    with PairCollection(one_worker) as ds:
         assert len(ds) == PARAMS.samples
         assert ds.image_size == (64, 32)
         shapes = field_shapes(32, 64, SimConfig().imu_samples_per_step)
@@ -111,7 +111,7 @@ def test_schema_shapes_dtypes_and_units(one_worker):
 
 
 def test_consecutive_samples_share_frames(one_worker):
-    with VoDataset(one_worker) as ds:
+    with PairCollection(one_worker) as ds:
         a, b = ds[0], ds[1]
         assert a["episode_id"] == b["episode_id"]
         assert np.array_equal(a["rgb_t1"], b["rgb_t"])
@@ -121,7 +121,7 @@ def test_consecutive_samples_share_frames(one_worker):
 def test_noise_free_increments_are_exact(tmp_path):
     params = replace(PARAMS, samples=8, shard_size=8, noise_free=True, seed=5)
     collect(params, tmp_path, progress=False)
-    with VoDataset(tmp_path) as ds:
+    with PairCollection(tmp_path) as ds:
         action, inc, collided = ds.array("action"), ds.array("increment"), ds.array("collided")
     fwd = (action == Action.FORWARD) & ~collided
     assert fwd.any()
@@ -151,13 +151,17 @@ def test_resume_after_interruption_writes_only_missing_shards(one_worker, tmp_pa
     with pytest.raises(KeyboardInterrupt):
         collect(PARAMS, tmp_path, progress=False)
     first, second, third = (tmp_path / shard_name("train", k) for k in range(3))
-    stale = tmp_path / (second.name + collect_mod.TEMP_SUFFIX)
-    assert first.is_file() and not second.exists() and not third.exists() and stale.is_file()
+    # the interrupted shard's temporary file is removed on the way out; one that a killed process
+    # left behind (no chance to clean up) is removed by the next run
+    assert first.is_file() and not second.exists() and not third.exists()
+    assert not list(tmp_path.glob("*" + collect_mod.TEMP_SUFFIX))
+    stale = tmp_path / f".{second.name}.killed{collect_mod.TEMP_SUFFIX}"
+    stale.write_bytes(b"partial")
     manifest = json.loads((tmp_path / MANIFEST_NAME).read_text())
     assert not manifest["complete"] and [e["file"] for e in manifest["shards"]] == [first.name]
     with pytest.raises(ValueError, match="not complete"):
-        VoDataset(tmp_path)
-    with VoDataset(tmp_path, allow_incomplete=True) as partial:
+        PairCollection(tmp_path)
+    with PairCollection(tmp_path, allow_incomplete=True) as partial:
         assert len(partial) == PARAMS.shard_size
 
     monkeypatch.setattr(collect_mod, "generate_samples", real_generate)
@@ -205,7 +209,7 @@ def test_other_parameters_in_the_same_directory_are_refused(one_worker):
 
 
 def test_reader_batch_keeps_the_requested_order(one_worker):
-    with VoDataset(one_worker) as ds:
+    with PairCollection(one_worker) as ds:
         idx = [9, 2, 12, 7, 2]
         batch = ds.batch(idx, fields=["step", "episode_id", "rgb_t"])
         for k, i in enumerate(idx):

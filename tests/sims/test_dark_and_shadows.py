@@ -9,12 +9,12 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from fusion import se2  # noqa: E402
-from sims.config import SimConfig  # noqa: E402
-from sims.env import PointNavEnv  # noqa: E402
-from sims.episodes import episode_list  # noqa: E402
+from sims.world.config import SimConfig  # noqa: E402
+from sims.world.env import PointNavEnv  # noqa: E402
+from sims.nav.episodes import episode_list  # noqa: E402
 from sims.localization import LocalizationMode  # noqa: E402
-from sims.runner import Modality, darken_inputs, drop_inputs, parse_drop, run_episode  # noqa: E402
-from sims.types import Action, Split  # noqa: E402
+from sims.experiments.runner import Faults, Modality, darken_inputs, drop_inputs, parse_drop, run_episode  # noqa: E402
+from sims.world.types import Action, Split  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +61,9 @@ def test_fusion_weighs_an_unsure_vo_down_when_rgb_goes_dark(env):
     (about 6 deg: the gyro bias is the slow part)."""
     ep = episode_list(Split.VAL, 1, seed=0)[0]
     k = 10
-    r = run_episode(env, ep, LocalizationMode.FUSED, parse_drop("depth"), max_steps=60,
-                    dark=frozenset({Modality.RGB}), dark_at=k, shadows=(LocalizationMode.VO,))
+    r = run_episode(env, ep, LocalizationMode.FUSED,
+                    Faults(drop=parse_drop("depth"), dark=frozenset({Modality.RGB}), dark_at=k),
+                    max_steps=60, shadows=(LocalizationMode.VO,))
     n = len(r.vo_cov)
     assert n > k + 20
     yaw_sd = np.sqrt(r.vo_cov[:, 2, 2])
@@ -82,8 +83,8 @@ def test_freeze_repeats_the_last_frame_and_the_stuck_camera_is_set_aside(env):
     action prior with a confident covariance; the front end sees the exact repeat (a live sensor's
     noise never repeats) and treats the modality as absent, so the fusion carries on with gyro +
     wheels, while raw VO composes the action prior and drifts."""
-    from sims.faults import freeze_inputs
-    from sims.vo_localizer import VoFrontEnd
+    from sims.experiments.faults import freeze_inputs
+    from sims.localization.vo import VoFrontEnd
 
     ep = episode_list(Split.VAL, 1, seed=3)[0]
     env.reset(ep)
@@ -92,8 +93,9 @@ def test_freeze_repeats_the_last_frame_and_the_stuck_camera_is_set_aside(env):
     assert stuck.obs.rgb is a.obs.rgb and stuck.obs.depth is b.obs.depth and stuck.t1 == b.t1
 
     k = 5
-    r = run_episode(env, ep, LocalizationMode.FUSED, max_steps=40, freeze=frozenset({Modality.RGB, Modality.DEPTH}),
-                    freeze_at=k, shadows=(LocalizationMode.VO, LocalizationMode.WHEEL_IMU))
+    r = run_episode(env, ep, LocalizationMode.FUSED,
+                    Faults(freeze=frozenset({Modality.RGB, Modality.DEPTH}), freeze_at=k),
+                    max_steps=40, shadows=(LocalizationMode.VO, LocalizationMode.WHEEL_IMU))
     assert r.frozen == ["depth", "rgb"] and r.summary()["frozen"] == ["depth", "rgb"]
     assert r.health["vo"]["accepted"] + r.health["vo"]["rejected"] == k
     assert np.all(np.isfinite(r.vo_cov[:k])) and np.all(np.isnan(r.vo_cov[k:]))
@@ -117,7 +119,7 @@ def _shipped_model():
 
 
 def test_faults_validate_their_arguments():
-    from sims.faults import Faults
+    from sims.experiments.faults import Faults
 
     with pytest.raises(ValueError, match="dark_at"):
         Faults(dark=frozenset({Modality.RGB}), dark_at=-1)

@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import dijkstra
 
 pytest.importorskip("skfmm")
 
-from sims.episodes import (
+from sims.nav.episodes import (
     MAX_GEODESIC,
     MIN_GEODESIC,
     episode_list,
@@ -23,8 +23,8 @@ from sims.episodes import (
     sample_episode,
     save_episodes,
 )
-from sims.scene import scene_geometry, scene_seeds
-from sims.types import Episode, OccupancyGrid, Split
+from sims.world.scene import scene_geometry, scene_seeds
+from sims.world.types import Episode, OccupancyGrid, Split
 
 
 def dijkstra_8(grid: OccupancyGrid, source: tuple[int, int]) -> np.ndarray:

@@ -12,11 +12,11 @@ import pytest
 pytest.importorskip("pybullet")
 h5py = pytest.importorskip("h5py")
 
-from sims import collect as collect_mod  # noqa: E402
+from sims.data import collection as collect_mod  # noqa: E402
 from sims import experiments  # noqa: E402
-from sims import run as run_mod  # noqa: E402
-from sims.collect import CollectParams, collect  # noqa: E402
-from sims.dataset import MANIFEST_NAME  # noqa: E402
+from sims.experiments import run as run_mod  # noqa: E402
+from sims.data.collection import CollectParams, collect  # noqa: E402
+from vo_model.schema import MANIFEST_NAME  # noqa: E402
 from sims.executor import Executor, ExecutorUnavailable, import_ray, run_unordered  # noqa: E402
 
 try:

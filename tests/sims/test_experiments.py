@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("torch")
 
 from sims import experiments  # noqa: E402
-from sims.experiments import README_BEGIN, README_END, default_rows  # noqa: E402
+from sims.experiments.table import README_BEGIN, README_END, default_rows  # noqa: E402
 
 ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 

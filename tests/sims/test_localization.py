@@ -10,7 +10,7 @@ import pytest
 from fusion.se2 import between, compose
 from sims.localization import (NOMINAL_MOTION, BlindLocalizer, LocalizationMode, OracleLocalizer,
                                WheelImuLocalizer, make_localizer)
-from sims.types import Action, ImuSamples, Observation, StepResult, WheelReading
+from sims.world.types import Action, ImuSamples, Observation, StepResult, WheelReading
 
 DT = 0.5  # seconds per action
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sims.measures import (EpisodeMetrics, TrajectoryRecord, TrajectoryRecorder, aggregate,
+from sims.nav.measures import (EpisodeMetrics, TrajectoryRecord, TrajectoryRecorder, aggregate,
                            collision_count, episode_metrics, path_length, soft_spl, spl, success)
 
 

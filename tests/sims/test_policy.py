@@ -11,9 +11,9 @@ from scipy import ndimage
 
 from fusion.se2 import between, compose, inverse, transform_point
 from sims.localization import OracleLocalizer
-from sims.mapping import EgocentricMapper
-from sims.policy import MapPlanPolicy, PolicyConfig
-from sims.types import Action, CameraIntrinsics, ImuSamples, Observation, StepResult, WheelReading
+from sims.nav.mapping import EgocentricMapper
+from sims.nav.policy import MapPlanPolicy, PolicyConfig
+from sims.world.types import Action, CameraIntrinsics, ImuSamples, Observation, StepResult, WheelReading
 
 RES = 0.05
 ROBOT_RADIUS = 0.18

@@ -11,14 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sims.runner import GeodesicField, Modality, drop_inputs, parse_drop
-from sims.types import ImuSamples, Observation, OccupancyGrid, StepResult, WheelReading, Action
+from sims.experiments.runner import Modality, drop_inputs, parse_drop
+from sims.nav.geodesic import GeodesicField
+from sims.world.types import ImuSamples, Observation, OccupancyGrid, StepResult, WheelReading, Action
+
+from sims.experiments import run as run_cli
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "sims"))
-import run as run_cli  # noqa: E402
-
-sys.path.pop(0)
 
 
 def test_two_short_episodes_end_to_end_and_workers_agree(tmp_path):
@@ -31,7 +30,15 @@ def test_two_short_episodes_end_to_end_and_workers_agree(tmp_path):
     assert set(r1["summary"]) == {"oracle", "wheel_imu"}
     for row in r1["episodes_detail"]:
         assert 1 <= row["num_steps"] <= 25
-        assert 0.0 <= row["spl"] <= row["soft_spl"] + 1e-12 or row["success"] == 1.0
+        # Habitat's definitions, from the logged path length p and geodesic l:
+        # SPL = S * l / max(p, l); SoftSPL = max(0, 1 - d_T / d_0) * l / max(p, l)
+        ratio = row["shortest_path_length"] / max(row["path_length"], row["shortest_path_length"])
+        assert row["spl"] == pytest.approx(row["success"] * ratio, abs=1e-12)
+        progress = max(0.0, 1.0 - row["distance_to_goal"] / row["shortest_path_length"])
+        assert row["soft_spl"] == pytest.approx(progress * ratio, abs=0.02)  # d_0 on the grid vs l
+        assert row["success"] in (0.0, 1.0)
+        if row["distance_to_goal"] >= 0.36:
+            assert row["success"] == 0.0
         assert math.isfinite(row["distance_to_goal"])
     oracle = [r for r in r1["episodes_detail"] if r["mode"] == "oracle"]
     assert all(r["ate"] < 1e-9 and r["goal_error"] < 1e-9 for r in oracle)
@@ -89,12 +96,12 @@ def test_geodesic_field_is_finite_inside_obstacles():
 
 def test_oracle_reaches_the_goal_in_real_scenes():
     """The map-and-plan policy with the true pose succeeds on three seeded val episodes."""
-    from sims.config import SimConfig
-    from sims.env import PointNavEnv
-    from sims.episodes import episode_list
+    from sims.world.config import SimConfig
+    from sims.world.env import PointNavEnv
+    from sims.nav.episodes import episode_list
     from sims.localization import LocalizationMode
-    from sims.runner import run_episode
-    from sims.types import Split
+    from sims.experiments.runner import run_episode
+    from sims.world.types import Split
 
     with PointNavEnv(SimConfig()) as env:
         for ep in episode_list(Split.VAL, 3, seed=1):

@@ -9,12 +9,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from sims.config import SimConfig  # noqa: E402
-from sims.env import PointNavEnv  # noqa: E402
-from sims.episodes import episode_list  # noqa: E402
+from sims.world.config import SimConfig  # noqa: E402
+from sims.world.env import PointNavEnv  # noqa: E402
+from sims.nav.episodes import episode_list  # noqa: E402
 from sims.localization import LocalizationMode  # noqa: E402
-from sims.runner import parse_drop, run_episode  # noqa: E402
-from sims.types import Split  # noqa: E402
+from sims.experiments import Faults, Modality, parse_drop, run_episode  # noqa: E402
+from sims.localization import LocalizerSpec  # noqa: E402
+from sims.world.types import Split  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -38,35 +39,46 @@ def env():
 @pytest.mark.parametrize("mode", [LocalizationMode.VO, LocalizationMode.FUSED])
 @pytest.mark.parametrize("drop,drop_at", [("", 0), ("rgb", 0), ("depth", 4), ("rgb,depth", 0),
                                           ("rgb,depth,imu,wheel", 3)])
-def test_vo_modes_never_raise_under_any_drop(env, checkpoint, mode, drop, drop_at):
+def test_vo_modes_degrade_under_any_drop(env, checkpoint, mode, drop, drop_at):
+    """Every drop runs to the end, and the estimate uses exactly what is left: VO while an image
+    pair remains (raw VO falls back to the action token), the wheels and the gyro until dropped."""
     ep = episode_list(Split.VAL, 1, seed=3)[0]
-    r = run_episode(env, ep, mode, parse_drop(drop), max_steps=12, drop_at=drop_at, checkpoint=checkpoint)
-    assert 1 <= r.metrics.num_steps <= 12
-    assert np.all(np.isfinite(r.est_path))
-    assert math.isfinite(r.goal_error)
+    dropped = parse_drop(drop)
+    r = run_episode(env, ep, LocalizerSpec(mode, checkpoint=str(checkpoint)),
+                    Faults(drop=dropped, drop_at=drop_at), max_steps=12)
+    n = len(r.vo_cov)  # steps that moved (STOP excluded)
+    assert 1 <= r.metrics.num_steps <= 12 and n >= 1
+    assert np.all(np.isfinite(r.est_path)) and math.isfinite(r.goal_error)
+    images_left = bool({Modality.RGB, Modality.DEPTH} - dropped)
+    vo_steps = n if images_left or not dropped else min(drop_at, n)
+    if mode is LocalizationMode.VO:
+        # raw VO always has an increment: from the images, or from the action token alone
+        assert np.all(np.isfinite(r.vo_cov)) and r.health is None
+        return
+    vo_seen = np.isfinite(r.vo_cov[:, 0, 0])
+    assert int(vo_seen.sum()) == vo_steps
+    vo = r.health.get("vo")
+    assert (0 if vo is None else vo["accepted"] + vo["rejected"]) == vo_steps
+    wheel_steps = min(drop_at, n) if Modality.WHEEL in dropped else n
+    assert r.health["wheel"]["accepted"] + r.health["wheel"]["rejected"] == wheel_steps
 
 
 def test_fused_uses_the_vo_increments(env, checkpoint):
     """With VO present the fused estimate differs from wheel + IMU alone; with vision dropped for
     the whole episode it is exactly wheel + IMU."""
     ep = episode_list(Split.VAL, 1, seed=3)[0]
+    fused = LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint))
     wheel_imu = run_episode(env, ep, LocalizationMode.WHEEL_IMU, max_steps=10)
-    blind_vo = run_episode(env, ep, LocalizationMode.FUSED, parse_drop("rgb,depth"), max_steps=10,
-                           checkpoint=checkpoint)
-    with_vo = run_episode(env, ep, LocalizationMode.FUSED, max_steps=10, checkpoint=checkpoint)
+    blind_vo = run_episode(env, ep, fused, Faults(drop=parse_drop("rgb,depth")), max_steps=10)
+    with_vo = run_episode(env, ep, fused, max_steps=10)
     np.testing.assert_allclose(blind_vo.est_path, wheel_imu.est_path, atol=1e-12)
     assert np.abs(with_vo.est_path - wheel_imu.est_path).max() > 1e-6
 
 
 def test_run_cli_with_vo_modes_and_a_mid_episode_drop(checkpoint, tmp_path):
     import json
-    import sys
-    from pathlib import Path
+    from sims.experiments import run as run_cli
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "sims"))
-    import run as run_cli
-
-    sys.path.pop(0)
     argv = ["--episodes", "1", "--max-steps", "8", "--localization", "vo", "fused", "--drop", "rgb",
             "--drop-at", "4", "--backend", "fixed_lag", "--checkpoint", str(checkpoint), "--out", str(tmp_path),
             "--no-plots"]
@@ -78,13 +90,8 @@ def test_run_cli_with_vo_modes_and_a_mid_episode_drop(checkpoint, tmp_path):
 
 def test_run_cli_with_rgb_going_dark_and_the_default_modes(checkpoint, tmp_path):
     import json
-    import sys
-    from pathlib import Path
+    from sims.experiments import run as run_cli
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "sims"))
-    import run as run_cli
-
-    sys.path.pop(0)
     assert run_cli.parse_args([]).localization == ["oracle", "blind", "vo", "fused"]
     argv = ["--episodes", "1", "--max-steps", "8", "--localization", "vo", "fused", "--drop", "depth",
             "--dark", "rgb", "--dark-at", "3", "--checkpoint", str(checkpoint), "--out", str(tmp_path), "--no-plots"]
@@ -100,7 +107,7 @@ def test_run_cli_with_rgb_going_dark_and_the_default_modes(checkpoint, tmp_path)
 
 @pytest.mark.parametrize("inflation", [(1.0, 1.0), (1.0, 0.0, 1.0), (1.0, -2.0, 1.0), (1.0, float("nan"), 1.0)])
 def test_fused_refuses_a_bad_vo_inflation_before_loading_the_model(inflation):
-    from sims.vo_localizer import FusedLocalizer
+    from sims.localization.vo import FusedLocalizer
 
     # a checkpoint path that does not exist: the check must come first, with its own message
     with pytest.raises(ValueError, match="vo_inflation must be three positive variance factors"):

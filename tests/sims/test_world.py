@@ -10,11 +10,11 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-from sims.config import SimConfig
-from sims.env import PointNavEnv
-from sims.robot import ActuationNoise, compose
-from sims.scene import generate_floor_plan, scene_geometry, scene_seeds, split_of_seed
-from sims.types import Action, Episode, Split
+from sims.world.config import SimConfig
+from sims.world.env import PointNavEnv
+from sims.world.robot import ActuationNoise, compose
+from sims.world.scene import generate_floor_plan, scene_geometry, scene_seeds, split_of_seed
+from sims.world.types import Action, Episode, Split
 
 SCENE = 3
 SMALL = SimConfig().with_camera_size(96, 54)  # fast renders where image content does not matter
@@ -317,7 +317,7 @@ def test_bad_start_is_refused(small_env: PointNavEnv) -> None:
 
 
 def test_client_replacement_keeps_images_identical(monkeypatch) -> None:
-    import sims.env as env_module
+    import sims.world.env as env_module
 
     monkeypatch.setattr(env_module, "_SCENES_PER_CLIENT", 2)
     episodes = []

@@ -11,11 +11,11 @@ from enum import IntEnum
 
 import numpy as np
 
-from sims.config import SimConfig
-from sims.robot import Motion, Robot, relative
-from sims.scene import Scene
-from sims.sensors import DepthNoise, Imu, RgbdCamera, RgbNoise, WheelEncoders
-from sims.types import Action, CameraIntrinsics, Episode, Observation, Split, StepResult
+from sims.world.config import SimConfig
+from sims.world.robot import Motion, Robot, relative
+from sims.world.scene import Scene
+from sims.world.sensors import DepthNoise, Imu, RgbdCamera, RgbNoise, WheelEncoders
+from sims.world.types import Action, CameraIntrinsics, Episode, Observation, Split, StepResult
 
 
 class _Stream(IntEnum):
@@ -28,7 +28,6 @@ class _Stream(IntEnum):
     WHEEL = 4
 
 
-_SPLIT_CODE = {Split.TRAIN: 0, Split.VAL: 1, Split.TEST: 2}
 
 # pybullet never frees loaded textures and user meshes (about 1 MB a scene), so the client is
 # replaced by a fresh one after this many scene builds.
@@ -37,7 +36,7 @@ _SCENES_PER_CLIENT = 16
 
 def episode_seed(episode: Episode) -> int:
     """Default noise seed of an episode, a function of its split, scene and id only."""
-    seq = np.random.SeedSequence([_SPLIT_CODE[Split(episode.split)], episode.scene_seed, episode.episode_id])
+    seq = np.random.SeedSequence([Split(episode.split).code, episode.scene_seed, episode.episode_id])
     return int(seq.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
 
 
@@ -127,7 +126,7 @@ class PointNavEnv:
         same episode replays identically.
         """
         if not isinstance(episode, Episode):
-            raise ValueError(f"episode must be a sims.types.Episode, got {type(episode).__name__}")
+            raise ValueError(f"episode must be a sims.world.types.Episode, got {type(episode).__name__}")
         scene = self.load_scene(int(episode.scene_seed))
         start = np.asarray(episode.start, dtype=np.float64)
         if not scene.plan.is_free(start[None, :2], self._config.robot.radius)[0]:

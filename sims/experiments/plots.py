@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sims.types import OccupancyGrid
+from sims.world.types import OccupancyGrid
 
 
 def plot_episode(path: str | Path, grid: OccupancyGrid, result, title: str | None = None) -> None:

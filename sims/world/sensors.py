@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from sims.config import CameraConfig, DepthNoiseConfig, ImuConfig, RgbNoiseConfig, WheelConfig
-from sims.types import CameraIntrinsics, ImuSamples, WheelReading
+from sims.world.config import CameraConfig, DepthNoiseConfig, ImuConfig, RgbNoiseConfig, WheelConfig
+from sims.world.types import CameraIntrinsics, ImuSamples, WheelReading
 
 
 class RgbdCamera:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from fusion.measurements import FORWARD_STEP, TURN_STEP
+
 
 @dataclass(frozen=True)
 class MotionNoise:
@@ -142,8 +144,8 @@ class RobotConfig:
 
     radius: float = 0.18  # m
     height: float = 0.9  # m, for the collision body
-    forward_step: float = 0.25  # m per FORWARD
-    turn_step_deg: float = 30.0  # degrees per LEFT / RIGHT
+    forward_step: float = FORWARD_STEP  # m per FORWARD (the action set's, fusion.measurements)
+    turn_step_deg: float = math.degrees(TURN_STEP)  # degrees per LEFT / RIGHT
     substeps: int = 10  # collision checks along each action
     collision_refine_iters: int = 6  # bisection steps that find the last free pose in a blocked sub-step
     step_duration: float = 1.0  # s of simulated time per action (IMU: rate_hz * step_duration samples)

@@ -14,27 +14,29 @@ README between the experiment-table markers with the new table.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from sims.cli import add_backend_arg, add_executor_args, check_episode_args, require_checkpoint
+from sims.executor import add_executor_args
+from sims.experiments.cli import add_backend_arg, check_episode_args, require_checkpoint
+from sims.experiments.columns import COLUMNS as ALL_COLUMNS
+from sims.experiments.provenance import checkpoint_digest, code_fingerprint
 from sims.localization import LocalizationMode
-from sims.runner import Modality
-from sims.types import Split
+from sims.experiments.faults import Modality
+from sims.world.types import Split
+from vo_model.files import atomic_write
 
 __all__ = ["ExperimentRow", "default_rows", "row_summaries", "format_markdown", "splice_readme", "main"]
 
 README_BEGIN = "<!-- experiments:begin (written by python -m sims.experiments --readme) -->"
 README_END = "<!-- experiments:end -->"
 
-# Column key in the per-row summary -> header.
-COLUMNS = (("success", "S"), ("spl", "SPL"), ("soft_spl", "SoftSPL"), ("distance_to_goal", "d_g m"),
-           ("ate", "ATE m"), ("goal_error", "goal err m"))
+# The experiment table leaves out collisions: its rows compare localization, not driving.
+COLUMNS = tuple(c for c in ALL_COLUMNS if c[0] != "collisions")
 
 
 @dataclass(frozen=True)
@@ -72,54 +74,85 @@ def default_rows(models: tuple[str, ...] = ("inv", "noinv")) -> list[ExperimentR
     return rows
 
 
-def _file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()[:16]
-
-
-def _settings(args: argparse.Namespace, checkpoints: dict[str, Path]) -> dict:
-    """Everything that decides an episode's result; a resumed run must match it."""
-    from vo_model.checkpoint import checkpoint_paths
-
+def _settings(args: argparse.Namespace) -> dict:
+    """The run-wide settings that decide an episode's result; a resumed run must match them. What
+    produced each episode (code and checkpoint) is recorded per episode (`Provenance`)."""
     return {"split": args.split, "seed": args.seed, "episodes": args.episodes, "max_steps": args.max_steps,
-            "backend": args.backend,
-            "checkpoints": {k: _file_digest(checkpoint_paths(p)[0]) for k, p in sorted(checkpoints.items())}}
+            "backend": args.backend}
 
 
-def _load_done(path: Path, settings: dict) -> dict[tuple[str, int], dict]:
-    """Finished episodes of a previous run with the same settings (keyed by row name, episode id).
-    A run with other settings is refused rather than mixed in."""
-    done: dict[tuple[str, int], dict] = {}
+@dataclass(frozen=True)
+class Provenance:
+    """What produced one episode record: `code` (sims.experiments.provenance.code_fingerprint;
+    "" for records written before it was logged) and `checkpoint` (the VOT's digest; "" for rows
+    without a VOT)."""
+
+    code: str
+    checkpoint: str
+
+    @classmethod
+    def of_record(cls, rec: dict, header: dict, row: ExperimentRow | None) -> Provenance:
+        if "provenance" in rec:
+            return cls(**rec["provenance"])
+        # A log written before per-episode provenance: the checkpoints were run-wide settings.
+        legacy = header.get("settings", {}).get("checkpoints", {})
+        return cls("", legacy.get(row.model, "") if row is not None and row.model else "")
+
+
+@dataclass
+class ExperimentLog:
+    """The episodes a previous run left in OUT/episodes.jsonl, keyed by (row name, episode id),
+    with the provenance of each."""
+
+    header: dict
+    records: dict[tuple[str, int], dict]
+    provenance: dict[tuple[str, int], Provenance]
+
+    def stale(self, rows: list[ExperimentRow], current: dict[str, Provenance]) -> dict[str, int]:
+        """Per row name, how many of its records other code or another checkpoint produced."""
+        out: dict[str, int] = {}
+        names = {r.name for r in rows}
+        for key, prov in self.provenance.items():
+            if key[0] in names and prov != current[key[0]]:
+                out[key[0]] = out.get(key[0], 0) + 1
+        return out
+
+
+def _load_log(path: Path, settings: dict, rows: list[ExperimentRow]) -> ExperimentLog:
+    """Finished episodes of a previous run with the same settings. A run with other settings is
+    refused rather than mixed in."""
+    log = ExperimentLog({}, {}, {})
     if not path.is_file():
-        return done
+        return log
     raw = path.read_bytes()
     if raw and not raw.endswith(b"\n"):
         # An interruption cut the last line short: drop it so that appends start on a new line.
         raw = raw[:raw.rfind(b"\n") + 1]
         with open(path, "r+b") as f:
             f.truncate(len(raw))
-    lines = raw.decode().splitlines()
-    for i, line in enumerate(lines):
+    by_name = {r.name: r for r in rows}
+    for i, line in enumerate(raw.decode().splitlines()):
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             raise ValueError(f"{path}: line {i + 1} is not JSON; delete the file to start over") from None
         if i == 0:
-            if rec.get("settings") != settings:
-                raise ValueError(f"{path} holds a run with other settings ({rec.get('settings')}); "
+            found = {k: v for k, v in rec.get("settings", {}).items() if k != "checkpoints"}
+            if found != settings:
+                raise ValueError(f"{path} holds a run with other settings ({found}); "
                                  f"use another --out or delete it")
+            log.header = rec
             continue
-        done[(rec["row"], int(rec["episode_id"]))] = rec
-    return done
+        key = (rec["row"], int(rec["episode_id"]))
+        log.records[key] = rec
+        log.provenance[key] = Provenance.of_record(rec, log.header, by_name.get(rec["row"]))
+    return log
 
 
 def _task(args_tuple: tuple) -> tuple[str, dict]:
-    """(row name, run_task's task) -> (row name, the episode's summary): the unit each worker or
+    """(row name, an EpisodeTask) -> (row name, the episode's summary): the unit each worker or
     Ray task runs."""
-    from sims.runner import run_task
+    from sims.experiments.runner import run_task
 
     row_name, task = args_tuple
     result = run_task(task)
@@ -163,9 +196,7 @@ def splice_readme(readme: Path, table: str) -> None:
         raise ValueError(f"{readme} has no experiment markers ({README_BEGIN!r} ... {README_END!r})")
     head, rest = text.split(README_BEGIN, 1)
     _, tail = rest.split(README_END, 1)
-    tmp = readme.with_name(readme.name + ".tmp")
-    tmp.write_text(head + README_BEGIN + "\n" + table + README_END + tail)
-    os.replace(tmp, readme)
+    atomic_write(readme, head + README_BEGIN + "\n" + table + README_END + tail)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,6 +226,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", default="results/experiments", help="output folder (default results/experiments)")
     ap.add_argument("--readme", default=None, metavar="PATH",
                     help="also write the table into this README between its experiment markers")
+    stale = ap.add_mutually_exclusive_group()
+    stale.add_argument("--rerun-stale", action="store_true",
+                       help="run again the logged episodes that other code or another checkpoint "
+                            "produced (a resumed run refuses to mix them in otherwise)")
+    stale.add_argument("--keep-stale", action="store_true",
+                       help="keep those episodes in the table as they are")
     ap.add_argument("--no-run", action="store_true",
                     help="run nothing: write the table from the episodes OUT/episodes.jsonl already "
                          "holds (rows still missing episodes are marked incomplete)")
@@ -222,18 +259,40 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from sims.config import SimConfig
-    from sims.episodes import episode_list
     from sims.executor import run_unordered
+    from sims.experiments.faults import Faults
+    from sims.experiments.runner import EpisodeTask
+    from sims.localization import LocalizerSpec
+    from sims.nav.episodes import episode_list
+    from sims.world.config import SimConfig
+    from vo_model.checkpoint import checkpoint_paths
 
-    settings = _settings(args, checkpoints)
+    settings = _settings(args)
+    digests = {k: checkpoint_digest(checkpoint_paths(p)[0]) for k, p in sorted(checkpoints.items())}
+    current = {r.name: Provenance(code_fingerprint(), digests[r.model] if r.model else "") for r in rows}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "episodes.jsonl"
     try:
-        done = _load_done(log_path, settings)
+        log = _load_log(log_path, settings, rows)
     except ValueError as e:
         ap.error(str(e))
+    stale = log.stale(rows, current)
+    if stale:
+        what = ", ".join(f"{name}: {n}" for name, n in sorted(stale.items()))
+        note = (f"{log_path}: episodes produced by other code or another checkpoint than this run's "
+                f"(code {code_fingerprint()}) -- {what}")
+        if args.no_run or args.keep_stale:
+            print(f"note: {note}; kept", file=sys.stderr)
+        elif args.rerun_stale:
+            for key, prov in list(log.provenance.items()):
+                if key[0] in current and prov != current[key[0]]:
+                    del log.records[key], log.provenance[key]
+            print(f"note: {note}; running them again", file=sys.stderr)
+        else:
+            ap.error(f"{note}. Pass --rerun-stale to run them again, --keep-stale to keep them, "
+                     "or use another --out")
+    done = log.records
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     config = SimConfig()
     todo = []
@@ -241,20 +300,20 @@ def main(argv: list[str] | None = None) -> int:
     for ep in episodes:
         for row in rows:
             if (row.name, ep.episode_id) not in done and not args.no_run:
-                options = {"backend": args.backend,
-                           "checkpoint": str(checkpoints[row.model]) if row.model else None}
-                todo.append((row.name, (ep, row.mode, row.drop, config, None, args.max_steps, options)))
+                spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None)
+                todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
+                                                   max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:
         log_path.write_text(json.dumps({"settings": settings}) + "\n")
     start = time.perf_counter()
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", file=sys.stderr)
-    with open(log_path, "a") as log:
+    with open(log_path, "a") as log_file:
         def record(row_name: str, summary: dict) -> None:
-            rec = {"row": row_name, **summary}
+            rec = {"row": row_name, **summary, "provenance": asdict(current[row_name])}
             done[(row_name, int(summary["episode_id"]))] = rec
-            log.write(json.dumps(rec) + "\n")
-            log.flush()
-            os.fsync(log.fileno())
+            log_file.write(json.dumps(rec) + "\n")
+            log_file.flush()
+            os.fsync(log_file.fileno())
             bar.update()
 
         if todo:
@@ -265,11 +324,10 @@ def main(argv: list[str] | None = None) -> int:
     ids = [ep.episode_id for ep in episodes]
     summaries = row_summaries(rows, done, ids)
     table = format_markdown(summaries, settings)
-    report = {"settings": settings, "rows": summaries, "wall_time_s_this_run": time.perf_counter() - start}
+    report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(), "stale": stale,
+              "rows": summaries, "wall_time_s_this_run": time.perf_counter() - start}
     for name, text in (("table.json", json.dumps(report, indent=2) + "\n"), ("table.md", table)):
-        tmp = out / (name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, out / name)
+        atomic_write(out / name, text)
     if readme is not None:
         splice_readme(readme, table)
     print("\n" + table)

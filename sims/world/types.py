@@ -22,11 +22,19 @@ class Action(IntEnum):
 
 
 class Split(str, Enum):
-    """Dataset splits; each owns a disjoint range of scene seeds (see sims.scene)."""
+    """Dataset splits; each owns a disjoint range of scene seeds (see sims.world.scene)."""
 
     TRAIN = "train"
     VAL = "val"
     TEST = "test"
+
+    @property
+    def code(self) -> int:
+        """0, 1, 2 for train, val, test: the split's entry in random-seed sequences."""
+        return _SPLIT_CODES[self]
+
+
+_SPLIT_CODES = {Split.TRAIN: 0, Split.VAL: 1, Split.TEST: 2}
 
 
 @dataclass(frozen=True)

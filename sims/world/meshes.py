@@ -16,6 +16,8 @@ import os
 import shutil
 import tempfile
 
+from vo_model.files import atomic_write
+
 _MAX_REPEATS = 32
 _state: dict[str, object] = {}
 
@@ -70,10 +72,7 @@ class _Obj:
 def _write(name: str, obj: _Obj) -> str:
     path = os.path.join(_directory(), name)
     if not os.path.exists(path):
-        tmp = path + f".{os.getpid()}.tmp"
-        with open(tmp, "w", encoding="ascii") as f:
-            f.write(obj.text())
-        os.replace(tmp, path)
+        atomic_write(path, obj.text(), encoding="ascii")  # worker processes may race on one cache
     return path
 
 

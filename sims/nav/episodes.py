@@ -17,14 +17,13 @@ from dataclasses import asdict
 import numpy as np
 from scipy import ndimage
 
-from sims.config import SimConfig
-from sims.scene import scene_geometry, scene_seeds
-from sims.types import Episode, OccupancyGrid, Split
+from sims.world.config import SimConfig
+from sims.world.scene import scene_geometry, scene_seeds
+from sims.world.types import Episode, OccupancyGrid, Split
 
 MIN_GEODESIC = 1.0  # m
 MAX_GEODESIC = 30.0  # m
 RATIO_THRESHOLD = 1.1  # geodesic / euclidean below which pairs are thinned out
-_SPLIT_CODE = {Split.TRAIN: 0, Split.VAL: 1, Split.TEST: 2}
 
 
 def _check_xy(name: str, xy) -> tuple[float, float]:
@@ -167,7 +166,7 @@ def episode_list(split: Split | str, n: int, seed: int = 0, *, episodes_per_scen
     for i in range(n):
         scene_seed = seeds[(i // episodes_per_scene) % len(seeds)]
         _, _, inflated = scene_geometry(scene_seed, cfg)
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), _SPLIT_CODE[split], i]))
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), split.code, i]))
         out.append(sample_episode(inflated, rng, episode_id=i, split=split, scene_seed=scene_seed))
     return out
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sims.types import CameraIntrinsics, OccupancyGrid
+from sims.world.types import CameraIntrinsics, OccupancyGrid
 
 
 @dataclass(frozen=True)

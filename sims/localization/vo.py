@@ -8,7 +8,7 @@ Missing modalities: the VOT gets only the image pairs that are present in both f
 (an empty array means the modality is gone). With no image at all, `VoLocalizer` falls back to
 the action token alone and `FusedLocalizer` keeps wheel + IMU and skips the VO.
 
-Frames as in sims.localization: the estimate's world frame is the episode start frame.
+Frames as in sims.localization.base: the estimate's world frame is the episode start frame.
 """
 
 from __future__ import annotations
@@ -19,18 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from fusion import se2
-from sims.localization import WheelImuLocalizer, _IntegratingLocalizer
-from sims.types import Observation, StepResult
+from fusion import EstimatorConfig, se2
+from sims.localization.base import IntegratingLocalizer
+from sims.localization.wheel_imu import WheelImuLocalizer
+from sims.world.types import Observation, StepResult
 
-__all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint", "VO_INFLATION"]
-
-# Variance factors (x, y, yaw) on the VOT's covariance before fusion, for a VO whose errors are
-# correlated from step to step (a filter that takes them as independent over-trusts it). The
-# shipped VOT needs none: on 12-16 train episodes, 4 on yaw alone (0.36 -> 0.43 m), and 2-4 on x, y
-# with 25 on yaw, all raised the fused end-point error.
-VO_INFLATION = (1.0, 1.0, 1.0)
-
+__all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
 
 def default_checkpoint() -> Path:
     """The VOT checkpoint shipped with vo_model."""
@@ -98,7 +92,7 @@ class VoFrontEnd:
         return np.asarray(mean, dtype=float), 0.5 * (cov + cov.T)
 
 
-class VoLocalizer(_IntegratingLocalizer):
+class VoLocalizer(IntegratingLocalizer):
     """Raw VO: composes the VOT's mean increment each step."""
 
     name = "vo"
@@ -125,10 +119,13 @@ class FusedLocalizer(WheelImuLocalizer):
 
     name = "fused"
 
-    def __init__(self, checkpoint: str | Path | None = None, estimator_config: Any | None = None,
+    def __init__(self, checkpoint: str | Path | None = None, estimator_config: EstimatorConfig | None = None,
                  front_end: VoFrontEnd | None = None,
-                 vo_inflation: tuple[float, float, float] = VO_INFLATION) -> None:
-        inflation = np.asarray(vo_inflation, dtype=float)
+                 vo_inflation: tuple[float, float, float] | None = None) -> None:
+        """`vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
+        a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
+        it); None fuses the covariance as the VOT gives it."""
+        inflation = np.ones(3) if vo_inflation is None else np.asarray(vo_inflation, dtype=float)
         if inflation.shape != (3,) or not np.all(np.isfinite(inflation)) or np.any(inflation <= 0.0):
             raise ValueError(f"vo_inflation must be three positive variance factors (x, y, yaw), got {vo_inflation!r}")
         self._vo_scale = np.sqrt(inflation)

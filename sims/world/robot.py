@@ -22,8 +22,8 @@ import numpy as np
 
 from fusion.se2 import between as relative
 from fusion.se2 import compose, wrap_angle
-from sims.config import ActuationNoiseConfig, MotionNoise, RobotConfig
-from sims.types import Action
+from sims.world.config import ActuationNoiseConfig, MotionNoise, RobotConfig
+from sims.world.types import Action
 
 
 def progress(tau: np.ndarray) -> np.ndarray:

@@ -33,10 +33,10 @@ import skfmm
 from numpy.typing import ArrayLike
 from scipy import ndimage
 
+from fusion.measurements import FORWARD_STEP, TURN_STEP
 from fusion.se2 import transform_point
-from sims.localization import FORWARD_STEP_M, TURN_STEP_RAD
-from sims.mapping import EgocentricMapper, MapperConfig
-from sims.types import Action, CameraIntrinsics, Observation
+from sims.nav.mapping import EgocentricMapper, MapperConfig
+from sims.world.types import Action, CameraIntrinsics, Observation
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ class MapPlanPolicy:
         self.mapper = EgocentricMapper(camera, cfg.mapper)
         self._factor = int(round(cfg.plan_resolution / cfg.mapper.resolution))
         self._soft_radius = cfg.robot_radius + cfg.inflation_margin
-        self._turn_cost = FORWARD_STEP_M * (1.0 - math.cos(math.radians(cfg.turn_threshold_deg)))
+        self._turn_cost = FORWARD_STEP * (1.0 - math.cos(math.radians(cfg.turn_threshold_deg)))
         # Map-cell offsets within `forward_clearance` of a point, for the forward-step check.
         k = int(math.ceil(cfg.forward_clearance / cfg.mapper.resolution))
         dr, dc = np.mgrid[-k:k + 1, -k:k + 1]
@@ -169,11 +169,11 @@ class MapPlanPolicy:
         """Score the heading after k turns by the cost-to-go one forward step along it (the
         Euclidean distance to the waypoint when there is no cost field) plus the turn cost."""
         cfg = self.config
-        headings = pose[2] + self._turn_counts * TURN_STEP_RAD
+        headings = pose[2] + self._turn_counts * TURN_STEP
         blocked = self._steps_blocked(pose, headings)
         if self._turns >= 2 * cfg.max_turns or (self._turns >= cfg.max_turns and not blocked[self._ahead]):
             return Action.FORWARD
-        ends = pose[:2] + FORWARD_STEP_M * np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        ends = pose[:2] + FORWARD_STEP * np.stack([np.cos(headings), np.sin(headings)], axis=1)
         if self._field is not None:
             cost_now = self._cost_at(pose[None, :2])[0]
             cost_end = self._cost_at(ends)
@@ -194,7 +194,7 @@ class MapPlanPolicy:
         """Per heading: whether a mapped obstacle lies within `forward_clearance` of the body centre
         somewhere along a forward step from the current position."""
         mapper = self.mapper
-        d = FORWARD_STEP_M * self._step_fractions
+        d = FORWARD_STEP * self._step_fractions
         xs = pose[0] + np.cos(headings)[:, None] * d[None, :]
         ys = pose[1] + np.sin(headings)[:, None] * d[None, :]
         rows, cols = mapper.world_to_cell(np.stack([xs, ys], axis=-1))

@@ -10,7 +10,7 @@ building of rooms (binary space partition) around an optional corridor, joined b
 axis-aligned boxes or vertical cylinders in the map frame (x, y in metres, z up from the floor), so
 collisions and the occupancy grid are exact. `Scene.build` loads a plan into a pybullet client with
 procedurally textured floors, walls, ceiling and furniture so that RGB images carry information;
-the geometry is made of scaled unit meshes (sims.meshes) so that loading many scenes does not leak.
+the geometry is made of scaled unit meshes (sims.world.meshes) so that loading many scenes does not leak.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-from sims import meshes
-from sims.config import SceneConfig, SimConfig
-from sims.textures import FLOOR_KINDS, FURNITURE_KINDS, WALL_KINDS, TextureKind, make_texture
-from sims.types import OccupancyGrid, Split
+from sims.world import meshes
+from sims.world.config import SceneConfig, SimConfig
+from sims.world.textures import FLOOR_KINDS, FURNITURE_KINDS, WALL_KINDS, TextureKind, make_texture
+from sims.world.types import OccupancyGrid, Split
 
 _SPLIT_SEEDS = {
     Split.TRAIN: range(0, 10000),

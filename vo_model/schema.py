@@ -1,4 +1,7 @@
-"""The VO training-data format written by `sims.collect`, and its reader.
+"""The VO pair-collection format: written by `python -m sims.collect`, read by `vo_model.data`
+(training, in memory) and by `PairCollection` here (numpy, lazily from the shards).
+
+No torch and no sims in this module: both the simulator's writer and the model's reader import it.
 
 A collection is a directory with `manifest.json` and HDF5 shards `<split>-<k:05d>.h5`. Each shard
 holds N samples; sample i is one executed action (never STOP) of a shortest-path episode. Frames
@@ -13,14 +16,14 @@ Datasets of a shard (H, W: image height and width; K: IMU samples per step):
 | depth_t        | uint16  | (N, H, W)    | z-depth along the optical axis before the action, mm; 0 = none   |
 | rgb_t1         | uint8   | (N, H, W, 3) | RGB after the action                                             |
 | depth_t1       | uint16  | (N, H, W)    | depth after the action, mm; 0 = none                             |
-| action         | uint8   | (N,)         | sims.types.Action: 1 FORWARD, 2 LEFT, 3 RIGHT                    |
+| action         | uint8   | (N,)         | the discrete action: 1 FORWARD, 2 LEFT, 3 RIGHT                        |
 | increment      | float32 | (N, 3)       | true (dx m, dy m, dyaw rad): body at t1 in the body frame at t0  |
 | collided       | bool    | (N,)         | the motion was blocked by an obstacle                            |
 | imu_gyro_z     | float32 | (N, K)       | rate gyro about body z, rad/s (noise and bias included)          |
 | imu_accel_xy   | float32 | (N, K, 2)    | accelerometer, body frame at each sample, m/s^2                  |
 | wheel          | float32 | (N, 2)       | wheel odometry (arc length m, heading change rad) over the step  |
 | pose_t0        | float64 | (N, 3)       | true body pose (x m, y m, yaw rad) at t0 in the map frame        |
-| scene_seed     | int32   | (N,)         | scene id (sims.scene seed)                                       |
+| scene_seed     | int32   | (N,)         | scene id (the seed of the procedural scene)                                       |
 | episode_id     | int64   | (N,)         | shard_index * EPISODE_STRIDE + episode number within the shard   |
 | step           | int32   | (N,)         | index of the action within its episode (0 = first after reset)   |
 
@@ -31,7 +34,7 @@ the camera's (noisy) depth quantised to whole millimetres. File attributes: sche
 seed, fingerprint (hash of the collection parameters), width, height, imu_samples, imu_dt,
 depth_scale (stored units per metre, 1000), config (the SimConfig as JSON), params (JSON).
 
-The manifest (`manifest.json`) holds schema_version, split, seed, params (sims.collect.CollectParams
+The manifest (`manifest.json`) holds schema_version, split, seed, params (sims.data.CollectParams
 as a dict: sizes, seed, noise switch, compression, ...), fingerprint, config (the SimConfig),
 planned_shards, complete (all planned shards written), samples (total over the listed shards), and
 per shard: file, index, samples, bytes, sha256. It is rewritten after every finished shard, so it
@@ -41,7 +44,6 @@ always lists exactly the complete shards.
 from __future__ import annotations
 
 import bisect
-import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -49,6 +51,11 @@ from pathlib import Path
 from typing import Iterator, Sequence
 
 import numpy as np
+
+from .files import file_sha256
+
+__all__ = ["SCHEMA_VERSION", "MANIFEST_NAME", "DEPTH_SCALE", "EPISODE_STRIDE", "IMAGE_FIELDS", "FieldSpec",
+           "FIELDS", "field_shapes", "read_manifest", "Shard", "open_shards", "PairCollection"]
 
 SCHEMA_VERSION = 1
 MANIFEST_NAME = "manifest.json"
@@ -90,15 +97,6 @@ def field_shapes(height: int, width: int, imu_samples: int) -> dict[str, tuple[t
     sizes = {"H": int(height), "W": int(width), "K": int(imu_samples)}
     return {f.name: (tuple(sizes[d] if isinstance(d, str) else d for d in f.shape), np.dtype(f.dtype))
             for f in FIELDS}
-
-
-def file_sha256(path: str | os.PathLike, block: int = 1 << 20) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(block):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def read_manifest(root: str | os.PathLike) -> dict:
@@ -197,12 +195,13 @@ def open_shards(root: str | os.PathLike, *, allow_incomplete: bool = False, veri
     return shards
 
 
-class VoDataset:
+class PairCollection:
     """All samples of a collection as one indexable sequence of dicts of numpy arrays.
 
     `ds[i]` gives every field of sample i (see the module docstring; depth in float32 metres by
     default), `ds.batch(indices)` a dict of stacked arrays, `ds.array(name)` one field over the
-    whole collection (e.g. "action", "increment" for statistics). No torch here: a trainer wraps it.
+    whole collection (e.g. "action", "increment" for statistics). No torch here;
+    `vo_model.data.VODataset` is the in-memory training set built from the same shards.
     """
 
     def __init__(self, root: str | os.PathLike, *, allow_incomplete: bool = False, verify: bool = False,
@@ -264,7 +263,7 @@ class VoDataset:
         for s in self.shards:
             s.close()
 
-    def __enter__(self) -> VoDataset:
+    def __enter__(self) -> PairCollection:
         return self
 
     def __exit__(self, *exc) -> None:

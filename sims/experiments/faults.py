@@ -12,10 +12,10 @@ from typing import Iterable
 
 import numpy as np
 
-from sims.types import Observation, StepResult
+from sims.world.types import Observation, StepResult
 
 __all__ = ["Modality", "parse_drop", "drop_inputs", "drop_inputs_obs", "darken_inputs", "dark_frame",
-           "freeze_inputs", "Faults", "DARK_READ_NOISE"]
+           "freeze_inputs", "Faults", "NO_FAULTS", "DARK_READ_NOISE"]
 
 
 class Modality(str, Enum):
@@ -149,3 +149,6 @@ class Faults:
         if self.drop and k >= self.drop_at:
             step, prev_obs = drop_inputs(step, self.drop), drop_inputs_obs(prev_obs, self.drop)
         return step, prev_obs, frozen
+
+
+NO_FAULTS = Faults()

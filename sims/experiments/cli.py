@@ -1,0 +1,51 @@
+"""Arguments and checks shared by `sims/run.py` and `python -m sims.experiments` (the executor's
+own arguments are in `sims.executor`): each failure is an argparse error (exit status 2) that names the flag."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sims.executor import check_executor_args
+from sims.localization.factory import FUSION_BACKENDS
+from sims.nav.measures import MAX_EPISODE_STEPS
+
+__all__ = ["add_backend_arg", "check_episode_args", "fusion_backend", "require_checkpoint"]
+
+def fusion_backend(text: str) -> str:
+    """argparse type of --backend (the fusion backend), which points a user who meant the
+    executor of the episodes to --executor."""
+    if text in FUSION_BACKENDS:
+        return text
+    hint = " (where the episodes run is --executor local|ray)" if text in ("local", "ray") else ""
+    raise argparse.ArgumentTypeError(f"invalid fusion backend {text!r}: choose from "
+                                     f"{', '.join(FUSION_BACKENDS)}{hint}")
+
+
+def add_backend_arg(ap: argparse.ArgumentParser) -> None:
+    """--backend: the fusion backend of the wheel_imu and fused modes."""
+    ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
+                    help="fusion backend of wheel_imu and fused (default ekf)")
+
+
+def check_episode_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """--episodes >= 1, --max-steps within Habitat's limit, and the executor arguments."""
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    check_executor_args(ap, args)
+    if not 1 <= args.max_steps <= MAX_EPISODE_STEPS:
+        ap.error(f"--max-steps must be in 1..{MAX_EPISODE_STEPS} (Habitat's limit is {MAX_EPISODE_STEPS})")
+
+
+def require_checkpoint(ap: argparse.ArgumentParser, flag: str, path: str | Path | None,
+                       shipped: str = "vot_tiny") -> Path:
+    """The VOT checkpoint `path` (None: the shipped one named `shipped`), which must exist."""
+    try:
+        from vo_model.checkpoint import checkpoint_paths, shipped_checkpoint
+    except ImportError:
+        ap.error("the VO modes need the VO model: pip install '.[vo]'")
+    path = Path(path) if path else shipped_checkpoint(shipped)
+    tensors, sidecar = checkpoint_paths(path)
+    if not (tensors.is_file() and sidecar.is_file()):
+        ap.error(f"{flag}: no VOT checkpoint at {tensors} (+ {sidecar.name})")
+    return path

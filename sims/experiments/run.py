@@ -1,0 +1,181 @@
+"""Run PointGoal episodes and print Success, SPL, SoftSPL and distance to goal per localization mode.
+
+Examples:
+  python sims/run.py                                  # a few val episodes, oracle / blind / vo / fused
+  python sims/run.py --episodes 20 --workers 2 --localization oracle wheel_imu
+  python sims/run.py --localization vo fused --drop depth --out runs/no_depth
+  python sims/run.py --localization vo fused --drop depth --dark rgb --dark-at 30  # RGB goes black
+  python sims/run.py --localization vo fused --freeze rgb,depth --freeze-at 30     # camera sticks
+  python sims/run.py --episodes 200 --executor ray --ray-address auto               # on a Ray cluster
+
+Writes DIR/results.json (per-episode measures and the per-mode means) and one top-down PNG per
+episode and mode (DIR/<mode>/episode_<id>.png). Results do not depend on --executor or --workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from sims.executor import add_executor_args
+from sims.experiments.cli import add_backend_arg
+from sims.experiments.columns import COLUMNS
+from sims.localization import VO_MODES, LocalizationMode
+from sims.world.types import Split
+from vo_model.files import atomic_write
+
+AVAILABLE_MODES = list(LocalizationMode)
+DEFAULT_MODES = ["oracle", "blind", "vo", "fused"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="sims/run.py", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=4, help="episodes per mode (default 4)")
+    ap.add_argument("--split", choices=[s.value for s in Split], default="val",
+                    help="scene split the episodes come from (default val)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the fixed episode list (default 0)")
+    ap.add_argument("--localization", nargs="+", default=DEFAULT_MODES, metavar="MODE",
+                    help=f"one or more of {', '.join(m.value for m in AVAILABLE_MODES)} "
+                         f"(default: {' '.join(DEFAULT_MODES)})")
+    ap.add_argument("--drop", default="", metavar="LIST",
+                    help="modalities localization loses for the whole episode, comma-separated: "
+                         "rgb, depth, imu, wheel (the policy's depth map is never affected)")
+    ap.add_argument("--drop-at", type=int, default=0, metavar="K",
+                    help="the dropped modalities fail from step K on (default 0: the whole episode)")
+    ap.add_argument("--dark", default="", metavar="LIST",
+                    help="image modalities that keep arriving but blank (black RGB, depth with no "
+                         "return) from step --dark-at on: rgb, depth, or rgb,depth")
+    ap.add_argument("--dark-at", type=int, default=0, metavar="K",
+                    help="the step the --dark modalities go blank (default 0)")
+    ap.add_argument("--freeze", default="", metavar="LIST",
+                    help="image modalities that keep repeating their frame of step --freeze-at (a "
+                         "stuck camera): rgb, depth, or rgb,depth")
+    ap.add_argument("--freeze-at", type=int, default=0, metavar="K",
+                    help="the step the --freeze modalities stick (default 0)")
+    add_backend_arg(ap)
+    ap.add_argument("--checkpoint", default=None, metavar="PATH",
+                    help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
+    add_executor_args(ap, "episode")
+    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
+    ap.add_argument("--out", default="runs/latest", help="output folder (default runs/latest)")
+    ap.add_argument("--no-plots", action="store_true", help="skip the per-episode PNGs")
+    return ap
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from sims.experiments.cli import check_episode_args, require_checkpoint
+    from sims.experiments.runner import Modality, parse_drop
+
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    check_episode_args(ap, args)
+    modes = []
+    for name in args.localization:
+        try:
+            mode = LocalizationMode(name)
+        except ValueError:
+            ap.error(f"--localization: unknown mode {name!r}; choose from "
+                     f"{', '.join(m.value for m in AVAILABLE_MODES)}")
+        if mode not in modes:
+            modes.append(mode)
+    args.modes = modes
+    if args.drop_at < 0:
+        ap.error("--drop-at must be >= 0")
+    if any(m in VO_MODES for m in modes):
+        require_checkpoint(ap, "--checkpoint", args.checkpoint)
+    try:
+        args.drop_set = parse_drop(args.drop)
+    except ValueError as e:
+        ap.error(f"--{e}")
+    for flag in ("dark", "freeze"):
+        if getattr(args, f"{flag}_at") < 0:
+            ap.error(f"--{flag}-at must be >= 0")
+        try:
+            chosen = parse_drop(getattr(args, flag))
+        except ValueError as e:
+            ap.error(f"--{flag}: {str(e).split(': ', 1)[1]}")
+        if chosen - {Modality.RGB, Modality.DEPTH}:
+            ap.error(f"--{flag}: only image modalities (rgb, depth) can {'go dark' if flag == 'dark' else 'freeze'}")
+        setattr(args, f"{flag}_set", chosen)
+    return args
+
+
+def format_table(summary: dict[str, dict[str, float]]) -> str:
+    head = "| mode | episodes | " + " | ".join(c for _, c in COLUMNS) + " |"
+    sep = "|---|---:|" + "---:|" * len(COLUMNS)
+    lines = [head, sep]
+    for mode, row in summary.items():
+        cells = " | ".join(f"{row[k]:.3f}" if k != "collisions" else f"{row[k]:.1f}" for k, _ in COLUMNS)
+        lines.append(f"| {mode} | {int(row['episodes'])} | {cells} |")
+    return "\n".join(lines)
+
+
+def summarize(results) -> dict[str, dict[str, float]]:
+    from sims.nav.measures import aggregate
+
+    out: dict[str, dict[str, float]] = {}
+    for mode in dict.fromkeys(r.mode for r in results):
+        rows = [r for r in results if r.mode == mode]
+        agg = aggregate([r.metrics for r in rows])
+        agg["ate"] = float(sum(r.ate for r in rows) / len(rows))
+        agg["goal_error"] = float(sum(r.goal_error for r in rows) / len(rows))
+        out[mode] = agg
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from tqdm import tqdm
+
+    from sims.world.config import SimConfig
+    from sims.nav.episodes import episode_list
+    from sims.executor import run_unordered
+    from sims.experiments.faults import Faults
+    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.localization import LocalizerSpec
+    from sims.world.scene import scene_geometry
+
+    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
+    config = SimConfig()
+    faults = Faults(args.drop_set, args.drop_at, args.dark_set, args.dark_at, args.freeze_set, args.freeze_at)
+    tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint), faults, config,
+                         max_steps=args.max_steps)
+             for mode in args.modes for ep in episodes]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    results = [None] * len(tasks)
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    for index, result in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
+        results[index] = result
+        bar.update()
+    bar.close()
+    summary = summarize(results)
+    report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,
+              "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at,
+              "dark": sorted(m.value for m in args.dark_set), "dark_at": args.dark_at,
+              "freeze": sorted(m.value for m in args.freeze_set), "freeze_at": args.freeze_at, "backend": args.backend,
+              "max_steps": args.max_steps, "summary": summary, "episodes_detail": [r.summary() for r in results],
+              "wall_time_s": time.perf_counter() - start}
+    atomic_write(out / "results.json", json.dumps(report, indent=2))
+    if not args.no_plots:
+        from sims.experiments.plots import plot_episode
+
+        for r in results:
+            (out / r.mode).mkdir(exist_ok=True)
+            plot_episode(out / r.mode / f"episode_{r.episode_id:04d}.png", scene_geometry(r.scene_seed)[1], r)
+    drop = f", drop {args.drop} from step {args.drop_at}" if args.drop_set else ""
+    drop += f", {args.dark} dark from step {args.dark_at}" if args.dark_set else ""
+    drop += f", {args.freeze} frozen from step {args.freeze_at}" if args.freeze_set else ""
+    print(f"\n{args.episodes} {args.split} episodes (seed {args.seed}{drop}), {report['wall_time_s']:.0f} s\n")
+    print(format_table(summary))
+    print(f"\nwrote {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

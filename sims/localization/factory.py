@@ -1,0 +1,89 @@
+"""The one place that knows every localizer: `make_localizer` builds one from its parts,
+`LocalizerSpec` names one in a picklable, hashable value (what a pool or Ray task carries), and
+`build_localizer` turns a spec into a localizer for an environment.
+
+VO modes load the VOT front end once per process (`cached_front_end`), shared by every episode
+that process runs; torch is imported only when a front end is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from numpy.typing import ArrayLike
+
+from fusion import EstimatorConfig
+from sims.localization.base import LocalizationMode, Localizer
+from sims.localization.reference import BlindLocalizer, OracleLocalizer
+from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
+from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
+from sims.world.types import Action
+
+__all__ = ["VO_MODES", "FUSION_BACKENDS", "LocalizerSpec", "make_localizer", "build_localizer",
+           "cached_front_end"]
+
+VO_MODES = (LocalizationMode.VO, LocalizationMode.FUSED)
+FUSION_BACKENDS = ("ekf", "isam2", "fixed_lag")
+
+
+@dataclass(frozen=True)
+class LocalizerSpec:
+    """Which localizer an episode runs: the `mode`, the fusion `backend` of WHEEL_IMU and FUSED,
+    and the VOT `checkpoint` of VO and FUSED (None: the shipped one)."""
+
+    mode: LocalizationMode
+    backend: str = "ekf"
+    checkpoint: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, LocalizationMode):
+            object.__setattr__(self, "mode", LocalizationMode(self.mode))
+        if self.backend not in FUSION_BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
+        if self.checkpoint is not None:
+            object.__setattr__(self, "checkpoint", str(self.checkpoint))
+
+    @property
+    def uses_vo(self) -> bool:
+        return self.mode in VO_MODES
+
+
+_FRONT_ENDS: dict[str | None, Any] = {}
+
+
+def cached_front_end(checkpoint: str | Path | None = None) -> Any:
+    """The `VoFrontEnd` of `checkpoint` (None: the shipped VOT), loaded once per process and
+    shared by every episode this process runs (a worker, a Ray task's process)."""
+    key = None if checkpoint is None else str(checkpoint)
+    if key not in _FRONT_ENDS:
+        _FRONT_ENDS[key] = VoFrontEnd(checkpoint)
+    return _FRONT_ENDS[key]
+
+
+def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
+                   motion_prior: Mapping[Action, ArrayLike] | None = None,
+                   estimator_config: EstimatorConfig | None = None, front_end: Any | None = None) -> Localizer:
+    """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
+    `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
+    None loads the shipped VOT) by VO and FUSED."""
+    if not isinstance(mode, LocalizationMode):
+        raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
+    if mode is LocalizationMode.ORACLE:
+        return OracleLocalizer(true_pose)
+    if mode is LocalizationMode.BLIND:
+        return BlindLocalizer(motion_prior)
+    if mode is LocalizationMode.WHEEL_IMU:
+        return WheelImuLocalizer(estimator_config)
+    if mode is LocalizationMode.VO:
+        return VoLocalizer(front_end=front_end)
+    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end)
+
+
+def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
+    """The localizer `spec` names, for `env` (a `sims.world.PointNavEnv`): ORACLE reads its true
+    pose, the fusing modes get an estimator configured for its sensors."""
+    return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
+                          estimator_config=estimator_config_for(env.config, spec.backend),
+                          front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None)

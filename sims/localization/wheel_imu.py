@@ -1,0 +1,119 @@
+"""Wheel odometry and the rate gyro fused by `fusion.Estimator` (the WHEEL_IMU mode), and the
+estimator configuration that matches the simulator's sensor models. Frames as in
+`sims.localization.base`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from fusion import Estimator, EstimatorConfig
+from sims.localization.base import Localizer, as_point, as_pose
+from sims.world.config import SimConfig
+from sims.world.types import Observation, StepResult
+
+__all__ = ["TYPICAL_FORWARD_STEPS", "estimator_config_for", "WheelImuLocalizer"]
+
+TYPICAL_FORWARD_STEPS = 40  # forward steps of a typical val episode (about 10 m)
+
+
+def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ekf") -> EstimatorConfig:
+    """An `EstimatorConfig` whose gyro and wheel noise match the simulator's sensor model
+    (`sims.world.config.SimConfig`; default: its defaults)."""
+    sim = sim_config if sim_config is not None else SimConfig()
+    imu, wheel, act = sim.imu, sim.wheel, sim.actuation
+    # The per-episode calibration error and the mean slip are systematic: over N steps they add
+    # up N-fold, where the white per-step noise the filter assumes adds up sqrt(N)-fold. Inflating
+    # them by sqrt(N) at a typical episode length keeps the filter from over-trusting the wheels
+    # over an episode (README, "VO in the navigation loop", for the measured effect).
+    # Heading is different: left and right turns cancel most of a heading scale error, and the
+    # wheels' heading is what makes the gyro bias observable, so it keeps the plain per-step sum.
+    inflate = math.sqrt(TYPICAL_FORWARD_STEPS)
+    rel = math.hypot(wheel.slip_std, wheel.calibration_std * inflate) + wheel.slip_bias * inflate
+    rel_yaw = math.hypot(wheel.slip_std, wheel.calibration_std)
+    # Wheels report the arc they rolled and cannot see the actuators' side slip: its spread and
+    # mean (per metre of a forward step) are the lateral uncertainty of a wheel increment.
+    lateral = 0.0
+    if act.enabled:
+        f = act.forward
+        side = math.hypot(f.translation_mean[1], math.sqrt(f.translation_var[1]))
+        lateral = act.multiplier * side / sim.robot.forward_step
+    return EstimatorConfig(backend=backend,
+                           gyro_noise_density=max(imu.gyro_noise_density, 1e-6),
+                           gyro_bias_sigma=max(imu.gyro_bias_init_std, 1e-6),
+                           gyro_bias_walk=imu.gyro_bias_walk,
+                           wheel_distance_slip=rel,
+                           wheel_yaw_scale=rel_yaw,
+                           wheel_yaw_slip=max(wheel.yaw_slip_per_metre, 1e-3),
+                           wheel_lateral_sigma=lateral)
+
+
+class WheelImuLocalizer(Localizer):
+    """Wheel odometry and the rate gyro fused by `fusion.Estimator`.
+
+    Each step feeds every finite IMU sample (`add_imu(t, gyro_z)`) and then the wheel reading
+    (`add_wheel(t0, t1, distance, dyaw)`); pose and goal come from the estimator's `state()` and
+    `goal()`. A missing or non-finite reading is skipped (counted in `skipped`) so that a failed
+    sensor degrades the estimate instead of ending the episode.
+
+    The step's collision flag is a bump sensor: blocked wheels keep turning, so after a bump the
+    body moved somewhere between nothing and what the wheels report. The wheel distance is then
+    fused as that uniform range (mean d/2, variance d^2/12) on top of its usual noise.
+    """
+
+    name = "wheel_imu"
+
+    def __init__(self, estimator_config: EstimatorConfig | None = None) -> None:
+        self._config = estimator_config_for() if estimator_config is None else estimator_config
+        self._est = Estimator(self._config)
+        self.skipped = 0
+
+    def reset(self, goal_xy: ArrayLike, start_pose: ArrayLike = (0.0, 0.0, 0.0), t: float = 0.0) -> None:
+        goal = as_point("goal_xy", goal_xy)
+        self._est.reset(t=float(t), pose=tuple(as_pose("start_pose", start_pose)), cov=None,
+                        goal=(float(goal[0]), float(goal[1])))
+        self.skipped = 0
+
+    def update(self, step: StepResult, prev_obs: Observation) -> None:
+        self._add_imu(step)
+        self._add_wheel(step)
+
+    def _add_imu(self, step: StepResult) -> None:
+        imu = step.imu
+        if imu is None:
+            return
+        for t, gz in zip(np.asarray(imu.t, dtype=float).ravel(), np.asarray(imu.gyro_z, dtype=float).ravel()):
+            if math.isfinite(t) and math.isfinite(gz):
+                self._est.add_imu(float(t), float(gz))
+            else:
+                self.skipped += 1
+
+    def _add_wheel(self, step: StepResult) -> None:
+        wheel = step.wheel
+        if wheel is None:
+            return
+        values = (wheel.t0, wheel.t1, wheel.distance, wheel.dyaw)
+        if not (all(math.isfinite(v) for v in values) and wheel.t1 > wheel.t0):
+            self.skipped += 1
+            return
+        d, th = float(wheel.distance), float(wheel.dyaw)
+        cov = None
+        if step.collided:
+            cov = self._config.wheel_covariance(d, th) + np.diag([d * d / 12.0, 0.0])
+            d = 0.5 * d
+        self._est.add_wheel(float(wheel.t0), float(wheel.t1), d, th, cov)
+
+    def pose(self) -> np.ndarray:
+        return np.asarray(self._est.state().pose, dtype=float).reshape(3).copy()
+
+    def goal(self) -> np.ndarray:
+        return np.asarray(self._est.goal().xy, dtype=float).reshape(2).copy()
+
+    def covariance(self) -> np.ndarray:
+        return np.asarray(self._est.state().cov, dtype=float).reshape(3, 3).copy()
+
+    def health(self) -> dict[str, dict]:
+        return {src: {"accepted": h.accepted, "rejected": h.rejected, "late": h.late}
+                for src, h in self._est.health().items()}
