@@ -26,6 +26,12 @@ class LatePolicy(str, Enum):
     REJECT = "reject"  # not fused; counted in health() as rejected and late
 
 
+# Smallest bias change per segment, as a fraction of the bias prior's variance, that a smoother
+# can hold as a separate variable: below it the link's information exceeds the prior's by more
+# than double precision can carry through an elimination.
+_MIN_RELATIVE_BIAS_STEP = 1e-10
+
+
 def _parse_enum(enum_type, value, name: str):
     if isinstance(value, enum_type):
         return value
@@ -40,9 +46,15 @@ def _parse_enum(enum_type, value, name: str):
 class EstimatorConfig:
     """Parameters of the estimator. Units: metres, radians, seconds.
 
-    Motion between two measurement stamps is a random walk (`motion_sigma_xy` m/sqrt(s),
-    `motion_sigma_yaw` rad/sqrt(s)) unless odometry says more: the defaults are deliberately
-    uninformative, so that the pose between stamps comes from the measurements, not the model.
+    Between two consecutive nodes the pose follows a random walk (`motion_sigma_xy` m/sqrt(s),
+    `motion_sigma_yaw` rad/sqrt(s)) around the motion that odometry covering the interval implies
+    (constant twist over the odometry's interval; zero where none covers it). The defaults are
+    deliberately uninformative, so that the pose between stamps comes from the measurements.
+
+    The gyro bias is constant within each `gyro_bias_segment` seconds counted from the reset stamp
+    and random-walks (`gyro_bias_walk` rad/s/sqrt(s)) from one segment to the next, so that stamps
+    microseconds apart never make a bias link of near-infinite information; with
+    `gyro_bias_walk=0` the bias is one constant.
     """
 
     backend: Backend | str = Backend.EKF
@@ -55,23 +67,24 @@ class EstimatorConfig:
     motion_sigma_yaw: float = 2.0  # rad/sqrt(s)
     gyro_noise_density: float = 0.005  # rad/s/sqrt(Hz): white noise of the integrated rate
     gyro_bias_sigma: float = 0.02  # rad/s: initial gyro bias uncertainty
-    gyro_bias_walk: float = 1e-4  # rad/s/sqrt(s): bias random walk
+    gyro_bias_walk: float = 1e-4  # rad/s/sqrt(s): bias random walk; 0 = constant bias
+    gyro_bias_segment: float = 1.0  # s: the bias is constant within a segment this long
     wheel_distance_slip: float = 0.05  # sigma of arc length per metre travelled
     wheel_yaw_slip: float = 0.05  # rad of heading error per metre travelled
     wheel_yaw_scale: float = 0.05  # sigma of heading change per radian turned
     wheel_lateral_sigma: float = 0.01  # m of side slip per metre travelled (plus floor)
     wheel_sigma_floor: float = 1e-3  # m or rad, so that a standing robot is not infinitely sure
     fixed_lag: float | None = None  # s; None = history window + 1 s
-    smoother_iterations: int = 1  # extra relinearisation steps of the gtsam smoothers per query
-    relinearize_threshold: float = 0.05  # tangent-space delta above which gtsam relinearises a pose
-    relinearize_skip: int = 1  # gtsam checks for relinearisation every this many updates
+    smoother_iterations: int = 0  # extra relinearisation steps of the gtsam smoothers per query
+    relinearize_threshold: float = 0.1  # tangent-space delta above which gtsam relinearises a variable
+    relinearize_skip: int = 10  # gtsam checks for relinearisation every this many updates
     node_tolerance: float = 1e-6  # s: stamps closer than this are the same node
 
     def __post_init__(self) -> None:
         self.backend = _parse_enum(Backend, self.backend, "backend")
         self.late_policy = _parse_enum(LatePolicy, self.late_policy, "late_policy")
         positive = ["relinearize_threshold", "history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
-                    "gyro_bias_sigma", "node_tolerance", "wheel_sigma_floor"]
+                    "gyro_bias_sigma", "gyro_bias_segment", "node_tolerance", "wheel_sigma_floor"]
         non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
                         "wheel_lateral_sigma"]
         for name in positive + non_negative:
@@ -92,11 +105,23 @@ class EstimatorConfig:
         if self.fixed_lag is not None and not (np.isfinite(self.fixed_lag) and self.fixed_lag >= self.history_window):
             raise ValueError("EstimatorConfig: fixed_lag must be >= history_window (late measurements must find "
                              f"their poses still in the smoother), got {self.fixed_lag!r}")
+        step_var = self.gyro_bias_walk ** 2 * self.gyro_bias_segment
+        if 0.0 < step_var < _MIN_RELATIVE_BIAS_STEP * self.gyro_bias_sigma ** 2:
+            raise ValueError(f"EstimatorConfig: gyro_bias_walk={self.gyro_bias_walk!r} changes the bias by "
+                             f"{np.sqrt(step_var):.3g} rad/s a segment, too little to tell from a constant bias of "
+                             f"prior sigma {self.gyro_bias_sigma} (the link would be numerically singular); "
+                             "use gyro_bias_walk=0 for a constant bias")
 
     @property
     def smoother_lag(self) -> float:
         """Lag of the fixed-lag smoother in seconds."""
         return self.fixed_lag if self.fixed_lag is not None else self.history_window + 1.0
+
+    def bias_segment(self, t: float, t_reset: float) -> int:
+        """Index of the gyro-bias segment that stamp `t` lies in (0 for a constant bias)."""
+        if self.gyro_bias_walk == 0.0:
+            return 0
+        return int(np.floor((t - t_reset) / self.gyro_bias_segment))
 
     def wheel_covariance(self, distance: float, dyaw: float) -> np.ndarray:
         """Default 2x2 covariance over (arc length, heading change) of a wheel reading: slip

@@ -4,7 +4,9 @@ stochastic clones of past poses.
 State vector: [x, y, yaw, b, (x, y, yaw) of each clone]. World frame, additive errors. A relative
 increment z = inverse(T_t0) T_t1 is an update that involves the clone taken at t0 and the pose at
 t1 (stochastic cloning), so one interval can be measured by any number of sources. Between stamps
-the pose follows a zero-mean random walk; the first increment of an interval carries the motion.
+the pose follows a random walk around a given mean motion (the estimator passes the interpolated
+odometry that covers the interval, or zero), so an interval measured by one odometry source ends
+exactly where that odometry says.
 
 Every update is gated: the innovation y, its covariance S = H P H^T + R and the normalised
 innovation squared NIS = y^T S^-1 y are computed first and the update is skipped when NIS exceeds
@@ -118,13 +120,16 @@ class EkfEngine:
         return None
 
     # -- prediction -------------------------------------------------------------------------
-    def begin_interval(self, t_prev: float, t_next: float, keep: set[float],
-                       q_xy: float, q_yaw: float, q_bias: float) -> None:
+    def begin_interval(self, t_prev: float, t_next: float, keep: set[float], motion: np.ndarray | None,
+                       q_xy: float, q_yaw: float, bias_var: float) -> None:
         """Move from node t_prev to node t_next.
 
         Keeps the clones whose stamps are in `keep`, clones the current pose (at t_prev), then
-        predicts with the random walk: P += Q with Q = diag(q_xy, q_xy, q_yaw, q_bias) * dt
-        (variance rates), F = I.
+        predicts x = f(x, u), P = F P F^T + Q with f the composition of the pose with the mean
+        increment u = `motion` (frame at t_prev; None: no motion, F = I), F its Jacobian on the
+        pose block (identity on bias and clones), and Q = diag(q_xy dt, q_xy dt, q_yaw dt,
+        bias_var) with q_xy, q_yaw variance rates (m^2/s, rad^2/s) and `bias_var` (rad^2/s^2) the
+        bias random walk accumulated over the interval.
         """
         x, P = self.kf.x, self.kf.P
         if len(self.clones) == 1 and self.clones[0] not in keep:
@@ -161,9 +166,28 @@ class EkfEngine:
             Q = self._q[n] = np.zeros((n, n))
         Q[0, 0] = Q[1, 1] = q_xy * dt
         Q[2, 2] = q_yaw * dt
-        Q[BIAS, BIAS] = q_bias * dt
-        self.kf.Q = Q
-        self.kf.predict()
+        Q[BIAS, BIAS] = bias_var
+        kf = self.kf
+        kf.Q = Q
+        if motion is None:
+            kf.predict()  # F = I: filterpy's linear prediction is exact
+            return
+        # filterpy's predict is x = F x; the composition is nonlinear, so it is written out.
+        # x' = x + (R(yaw) u_xy, u_yaw); F = I except F[0, 2] = -d_y, F[1, 2] = d_x with
+        # d = R(yaw) u_xy, so F P F^T is two row and two column operations.
+        x, P = kf.x, kf.P
+        c, s = math.cos(x[2]), math.sin(x[2])
+        dx = c * motion[0] - s * motion[1]
+        dy = s * motion[0] + c * motion[1]
+        x[0] += dx
+        x[1] += dy
+        x[2] = se2.wrap_angle(float(x[2] + motion[2]))
+        P[0, :] -= dy * P[2, :]
+        P[1, :] += dx * P[2, :]
+        P[:, 0] -= dy * P[:, 2]
+        P[:, 1] += dx * P[:, 2]
+        P += Q
+        kf.x_prior, kf.P_prior = x.copy(), P.copy()
 
     # -- updates ----------------------------------------------------------------------------
     def _update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, threshold: float | None) -> Innovation:

@@ -2,8 +2,9 @@
 
 Measurements are kept in a history window and applied in time order at *nodes*: the stamps that
 odometry intervals start or end at and that absolute fixes carry. Between consecutive nodes the
-pose follows a random walk, gyro samples are preintegrated into one yaw increment, and relative
-increments connect any two nodes. A measurement that arrives late (inside the window) makes the
+pose follows a random walk around the motion of the odometry that covers the interval
+(interpolated at constant twist when the interval is part of a longer one), gyro samples are
+preintegrated into one yaw increment, and relative increments connect any two nodes. A measurement that arrives late (inside the window) makes the
 estimator rewind to the last node it does not affect and replay from there, so the estimate is
 the one in-order arrival would have given.
 
@@ -17,7 +18,6 @@ from __future__ import annotations
 from bisect import bisect_left, bisect_right, insort
 from collections import defaultdict
 from functools import lru_cache
-from typing import Iterable
 
 import numpy as np
 from scipy.stats import chi2
@@ -26,8 +26,9 @@ from . import se2
 from .config import Backend, EstimatorConfig, LatePolicy
 from .ekf import EkfEngine, Innovation
 from .gyro import GyroBuffer
-from .measurements import Absolute, DiscreteAction, Kind, Relative, action_increment, wheel_increment
-from .results import GoalEstimate, SourceHealth, State
+from .measurements import (MOTION_KINDS, Absolute, DiscreteAction, GyroInterval, Kind, NodeGroup, Relative,
+                           action_increment, wheel_increment)
+from .results import GoalEstimate, SourceCounts, SourceHealth, State
 from .validation import check_covariance, check_interval, check_positive, check_stamp, check_vector
 
 __all__ = ["Estimator"]
@@ -83,10 +84,10 @@ class Estimator:
         self._at_node: dict[float, list] = defaultdict(list)  # events applied at each node
         self._gyro = GyroBuffer()
         self._gyro_result: dict[float, Innovation] = {}  # node stamp -> gyro update of its interval
-        self._gyro_interval: dict[float, tuple[float, float]] = {}  # node stamp -> (integral, dt)
+        self._gyro_interval: dict[float, GyroInterval] = {}  # node stamp -> its interval's gyro
         self._seq = 0
         self._newest = t
-        self._archived: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
+        self._archived: dict[str, SourceCounts] = defaultdict(SourceCounts)  # decisions of pruned nodes
         self._last_nis: dict[str, float] = {}
         self._last_stamp: dict[str, float] = {}
         self._prunable = 0
@@ -153,11 +154,13 @@ class Estimator:
             check_vector(IMU_SOURCE, "gyro_z", gyro_z, 0)
         if accel_xy is not None:
             check_vector(IMU_SOURCE, "accel_xy", accel_xy, 2)
-        if self._too_old(t):
-            return self._late(IMU_SOURCE, t)
         if t > self._newest:
-            self._newest = t
-        self._last_stamp[IMU_SOURCE] = max(t, self._last_stamp.get(IMU_SOURCE, t))
+            self._newest = t  # the newest stamp is never too old: skip the check
+        elif self._too_old(t):
+            return self._late(IMU_SOURCE, t)
+        last = self._last_stamp.get(IMU_SOURCE)
+        if last is None or t > last:
+            self._last_stamp[IMU_SOURCE] = t
         gyro = self._gyro
         if not gyro.t or t > gyro.t[-1]:
             gyro.t.append(t)
@@ -241,16 +244,16 @@ class Estimator:
 
     def health(self) -> dict[str, SourceHealth]:
         """Per source: accepted, rejected (of which late), last NIS, last stamp."""
-        counts: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
-        for src, (a, r, late) in self._archived.items():
-            counts[src] = [a, r, late]
+        counts: dict[str, SourceCounts] = defaultdict(SourceCounts)
+        for src, archived in self._archived.items():
+            counts[src] = archived.copy()
         for evs in self._at_node.values():
             for ev in evs:
-                counts[ev.source][0 if ev.accepted else 1] += 1
+                counts[ev.source].count(ev.accepted)
         for inn in self._gyro_result.values():
-            counts[IMU_SOURCE][0 if inn.accepted else 1] += 1
+            counts[IMU_SOURCE].count(inn.accepted)
         names = set(counts) | set(self._last_stamp)
-        return {s: SourceHealth(counts[s][0], counts[s][1], counts[s][2], self._last_nis.get(s),
+        return {s: SourceHealth(counts[s].accepted, counts[s].rejected, counts[s].late, self._last_nis.get(s),
                                 self._last_stamp.get(s)) for s in sorted(names)}
 
     @property
@@ -300,9 +303,7 @@ class Estimator:
         if self.config.late_policy == LatePolicy.RAISE:
             raise ValueError(f"source {source!r}: stamp {stamp} is older than the history window "
                              f"(oldest accepted {self._horizon()}, window {self.config.history_window} s)")
-        counts = self._archived[source]
-        counts[1] += 1
-        counts[2] += 1
+        self._archived[source].count_late()
         return False
 
     def _node_key(self, t: float) -> tuple[float, bool]:
@@ -401,22 +402,43 @@ class Estimator:
         if inn is not None:
             self._last_nis[ev.source] = inn.nis
 
-    def _process_node(self, i: int) -> list:
+    def _motion(self, t_prev: float, t: float) -> tuple[set[float], np.ndarray | None]:
+        """The clones still needed after t_prev, and the motion prior's mean over (t_prev, t].
+
+        The mean is the increment of the first (in canonical order) odometry, wheel or action
+        measurement whose interval covers (t_prev, t], at constant twist: exp(f log(z)) with f the
+        covered fraction; None (no motion) when nothing covers it. An interval measured by one
+        source then ends exactly where that source says, instead of being pulled towards zero.
+        """
+        keep = set()
+        cover = None
+        for r in self._rel[bisect_right(self._rel_t1, t_prev):]:
+            if r.t0 < t_prev:
+                keep.add(r.t0)
+            if r.t0 <= t_prev and r.kind in MOTION_KINDS and (cover is None or self._order(r) < self._order(cover)):
+                cover = r
+        if cover is None:
+            return keep, None
+        if cover.t0 == t_prev and cover.t1 == t:
+            return keep, cover.z
+        return keep, se2.exp((t - t_prev) / (cover.t1 - cover.t0) * se2.log(cover.z))
+
+    def _process_node(self, i: int) -> NodeGroup:
         """Apply node i (interval from node i-1), given the state after node i-1."""
         c = self.config
         t_prev, t = self._nodes[i - 1], self._nodes[i]
-        k = bisect_right(self._rel_t1, t_prev)
-        keep = {r.t0 for r in self._rel[k:] if r.t0 < t_prev}
-        self._ekf.begin_interval(t_prev, t, keep, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2,
-                                 c.gyro_bias_walk ** 2)
+        keep, motion = self._motion(t_prev, t)
+        seg_prev, seg = c.bias_segment(t_prev, self._t0), c.bias_segment(t, self._t0)
+        bias_var = c.gyro_bias_walk ** 2 * c.gyro_bias_segment * (seg - seg_prev)
+        self._ekf.begin_interval(t_prev, t, keep, motion, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2, bias_var)
         gyro = self._gyro.integrate(t_prev, t, c.node_tolerance)
         self._gyro_result.pop(t, None)
         if gyro is not None:
             z, dt = gyro
-            inn = self._ekf.update_gyro(t_prev, z, dt, c.gyro_noise_density ** 2 * dt,
-                                        self._threshold(IMU_SOURCE, 1))
+            interval = GyroInterval(z, dt, c.gyro_noise_density ** 2 * dt)
+            inn = self._ekf.update_gyro(t_prev, z, dt, interval.var, self._threshold(IMU_SOURCE, 1))
             self._gyro_result[t] = inn
-            self._gyro_interval[t] = (z, dt)
+            self._gyro_interval[t] = interval
             self._last_nis[IMU_SOURCE] = inn.nis
         evs = self._at_node.get(t, ())
         if len(evs) > 1:
@@ -424,13 +446,12 @@ class Estimator:
         for ev in evs:
             self._apply(ev)
         self._snap[t] = self._ekf.snapshot()
-        return evs
+        return self._group(t, t_prev, motion, evs)
 
     def _process_new_last(self) -> None:
-        i = len(self._nodes) - 1
-        evs = self._process_node(i)
+        group = self._process_node(len(self._nodes) - 1)
         if self._graph is not None:
-            self._graph.replace_from(self._nodes[i], [self._group(i, evs)], self._ekf)
+            self._graph.replace_from(group.t, [group])
 
     def _apply_late_at_last(self, ev) -> None:
         self._apply(ev)
@@ -446,35 +467,36 @@ class Estimator:
             i = 1  # the oldest node kept is a pruned history's base: it is never re-applied
         if i == 0:
             self._ekf.restore(self._prior)
-            evs = self._at_node.get(self._nodes[0], [])
+            t = self._nodes[0]
+            evs = self._at_node.get(t, [])
             evs.sort(key=self._order)
             for ev in evs:
                 self._apply(ev)
-            self._snap[self._nodes[0]] = self._ekf.snapshot()
-            groups.append(self._group(0, evs))
+            self._snap[t] = self._ekf.snapshot()
+            groups.append(self._group(t, None, None, evs))
             i = 1
         else:
             self._ekf.restore(self._snap[self._nodes[i - 1]])
         for j in range(i, len(self._nodes)):
-            evs = self._process_node(j)
-            if self._graph is not None:
-                groups.append(self._group(j, evs))
+            groups.append(self._process_node(j))
         if self._graph is not None and groups:
-            self._graph.replace_from(groups[0]["t"], groups, self._ekf)
+            self._graph.replace_from(groups[0].t, groups)
 
-    def _group(self, i: int, evs: Iterable) -> dict:
-        """What node i contributes to a factor graph: its interval and the accepted measurements."""
+    def _group(self, t: float, t_prev: float | None, motion: np.ndarray | None, evs) -> NodeGroup:
+        """What node t contributes to a factor graph: its interval, the filter's estimate after it
+        (initial values) and the accepted measurements."""
         c = self.config
-        t = self._nodes[i]
-        t_prev = self._nodes[i - 1] if i > 0 else None
-        gyro = self._gyro_result.get(t) if i > 0 else None
-        g = None
-        if gyro is not None and gyro.accepted:
-            z, dt = self._gyro_interval[t]
-            g = (z, dt, c.gyro_noise_density ** 2 * dt)
+        gyro = None
+        if t_prev is not None:
+            inn = self._gyro_result.get(t)
+            if inn is not None and inn.accepted:
+                gyro = self._gyro_interval[t]
         x = self._ekf.kf.x
-        return {"t_prev": t_prev, "t": t, "pose": x[0:3].copy(), "bias": float(x[3]), "gyro": g,
-                "events": [e for e in evs if e.accepted]}
+        return NodeGroup(t=t, t_prev=t_prev, pose=x[0:3].copy(), bias=float(x[3]),
+                         motion=np.zeros(3) if motion is None else np.asarray(motion, dtype=float),
+                         segment=c.bias_segment(t, self._t0),
+                         prev_segment=None if t_prev is None else c.bias_segment(t_prev, self._t0),
+                         gyro=gyro, events=[e for e in evs if e.accepted])
 
     def _maybe_prune(self) -> None:
         """Forget nodes and measurements older than the window, keeping the newest such node."""
@@ -487,20 +509,16 @@ class Estimator:
         if k <= 0:
             return
         base = self._nodes[k]
-        for t in self._nodes[:k]:
-            self._snap.pop(t, None)
+        # The base node's decisions are archived too: it is still reported but never replayed.
+        for t in self._nodes[:k + 1]:
+            if t != base:
+                self._snap.pop(t, None)
+                self._gyro_interval.pop(t, None)
             inn = self._gyro_result.pop(t, None)
-            self._gyro_interval.pop(t, None)
             if inn is not None:
-                self._archived[IMU_SOURCE][0 if inn.accepted else 1] += 1
+                self._archived[IMU_SOURCE].count(inn.accepted)
             for ev in self._at_node.pop(t, []):
-                self._archived[ev.source][0 if ev.accepted else 1] += 1
-        # Gyro decisions at the base node stay: it is still reported but never replayed.
-        inn = self._gyro_result.pop(base, None)
-        if inn is not None:
-            self._archived[IMU_SOURCE][0 if inn.accepted else 1] += 1
-        for ev in self._at_node.pop(base, []):
-            self._archived[ev.source][0 if ev.accepted else 1] += 1
+                self._archived[ev.source].count(ev.accepted)
         self._at_node[base] = []
         del self._nodes[:k]
         j = bisect_right(self._rel_t1, base)

@@ -1,10 +1,19 @@
 """GTSAM pose-graph backends: `gtsam.ISAM2` over the whole history, or
 `gtsam.IncrementalFixedLagSmoother` over a lag.
 
-One pose X(k) (gtsam.Pose2) and one gyro bias B(k) (1-vector) per node. Per interval: a zero-mean
-random-walk BetweenFactorPose2 (the motion model), a random-walk BetweenFactorVector on the bias,
-and, when gyro samples cover it, a gyro factor on (X(k-1), X(k), B(k)). Measurements become
-BetweenFactorPose2 (increments) or custom factors (position, heading, range).
+Variables: one pose X(k) (gtsam.Pose2) per node, and one gyro bias B(s) (1-vector, rad/s) per
+bias segment that holds a node (`EstimatorConfig.gyro_bias_segment`; a single B(0) for a constant
+bias). Per node interval (t_prev, t]: a BetweenFactorPose2 motion prior whose mean is the
+interpolated odometry over the interval (zero where none covers it) and whose covariance is the
+random walk's, a BetweenFactorVector bias random walk when the interval crosses into a new bias
+segment, and, when gyro samples cover it, a gyro factor on (X(k-1), X(k), B(s)). Measurements
+become BetweenFactorPose2 (increments), PoseTranslationPrior2D (position), PoseRotationPrior2D
+(heading) or a range factor to a known anchor.
+
+Both smoothers factorise with QR rather than Cholesky: with odometry alone the global pose is
+unobservable and its marginal grows without bound while each step stays tight, and Cholesky,
+which squares the condition number, calls such a system indeterminate after a few hundred to a
+few thousand steps (the CMU Plaza logs: about 820 and 1550 steps).
 
 Covariances at the API are over additive (x, y, yaw) perturbations; gtsam's are over the tangent
 space (v_x, v_y, omega) of the pose on the right. They are converted with
@@ -15,6 +24,7 @@ taken at (the measured increment for a between factor, the estimate for a margin
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import partial
 
 import gtsam
@@ -22,7 +32,7 @@ import numpy as np
 
 from . import se2
 from .config import Backend, EstimatorConfig
-from .measurements import Absolute, Kind, Relative
+from .measurements import Absolute, GyroInterval, Kind, NodeGroup, Relative
 
 __all__ = ["GraphBackend"]
 
@@ -31,8 +41,8 @@ def _x(k: int) -> int:
     return gtsam.symbol("x", k)
 
 
-def _b(k: int) -> int:
-    return gtsam.symbol("b", k)
+def _b(segment: int) -> int:
+    return gtsam.symbol("b", segment)
 
 
 def _frame(yaw: float) -> np.ndarray:
@@ -41,37 +51,12 @@ def _frame(yaw: float) -> np.ndarray:
     return a
 
 
-def _gyro_error(z: float, dt: float, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-    """e = wrap(yaw_k - yaw_{k-1} + b_k dt - z)."""
-    keys = this.keys()
-    p0, p1 = values.atPose2(keys[0]), values.atPose2(keys[1])
-    b = values.atVector(keys[2])[0]
-    e = se2.wrap_angle(p1.theta() - p0.theta() + b * dt - z)
-    if H is not None:
-        H[0] = np.array([[0.0, 0.0, -1.0]])
-        H[1] = np.array([[0.0, 0.0, 1.0]])
-        H[2] = np.array([[dt]])
-    return np.array([e])
-
-
-def _position_error(z: np.ndarray, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-    """e = t - z, with d t / d tangent = [R(yaw), 0]."""
-    p = values.atPose2(this.keys()[0])
-    if H is not None:
-        j = np.zeros((2, 3))
-        j[:, 0:2] = se2.rot2(p.theta())
-        H[0] = j
-    return np.array([p.x() - z[0], p.y() - z[1]])
-
-
-def _heading_error(z: float, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-    p = values.atPose2(this.keys()[0])
-    if H is not None:
-        H[0] = np.array([[0.0, 0.0, 1.0]])
-    return np.array([se2.wrap_angle(p.theta() - z)])
+_GYRO_J0 = np.array([[0.0, 0.0, -1.0]])
+_GYRO_J1 = np.array([[0.0, 0.0, 1.0]])
 
 
 def _range_error(anchor: np.ndarray, d: float, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+    """e = |t - anchor| - d, with d e / d tangent = [u^T R(yaw), 0], u the unit vector from the anchor."""
     p = values.atPose2(this.keys()[0])
     v = np.array([p.x() - anchor[0], p.y() - anchor[1]])
     r = max(math.hypot(v[0], v[1]), 1e-9)
@@ -80,6 +65,16 @@ def _range_error(anchor: np.ndarray, d: float, this: gtsam.CustomFactor, values:
         j[0, 0:2] = (v / r) @ se2.rot2(p.theta())
         H[0] = j
     return np.array([r - d])
+
+
+@dataclass
+class _Node:
+    """A node the backend tracks: its pose variable's index, its bias segment, and the indices
+    (in the smoother) of the factors it owns."""
+
+    key: int
+    segment: int
+    factors: list[int]
 
 
 class GraphBackend:
@@ -93,82 +88,129 @@ class GraphBackend:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.config.relinearize_threshold)
         params.relinearizeSkip = self.config.relinearize_skip
+        params.setFactorization("QR")
+        # Replays and marginalisation remove factors all the time: reuse their slots, or the
+        # smoother's factor list, and the cost of every update, grows with the run's length.
+        params.findUnusedFactorSlots = True
         if self.fixed_lag:
             return gtsam.IncrementalFixedLagSmoother(self.config.smoother_lag, params)
         return gtsam.ISAM2(params)
 
     def reset(self, t: float, pose: np.ndarray, cov: np.ndarray, bias_var: float) -> None:
+        """Start over with the prior `pose` (x, y, yaw), `cov` (additive, world frame) and the
+        bias prior N(0, bias_var) at stamp t."""
         self.smoother = self._new_smoother()
-        self.keys: dict[float, int] = {t: 0}
+        segment = self.config.bias_segment(t, t)
+        self.nodes: dict[float, _Node] = {t: _Node(0, segment, [])}
         self.next_key = 1
-        self.factors: dict[float, list[int]] = {}  # node stamp -> factor indices it owns
         self._pending: list[tuple[float, gtsam.NonlinearFactor]] = []  # (owner stamp, factor)
-        self._values: dict[int, tuple[float, np.ndarray, float]] = {}  # key -> (stamp, pose, bias)
+        # Initial values of variables not yet in the smoother, from the newest filter estimate.
+        self._new_poses: dict[int, np.ndarray] = {}
+        self._new_biases: dict[int, float] = {}
+        self._new_stamps: dict[int, float] = {}
         self._remove: list[int] = []
-        self._inserted = {_x(0)}
+        self._biases = {segment}  # segments whose bias variable exists or is pending
+        self._newest, self._newest_segment = t, segment
+        self._cache: tuple[float, tuple] | None = None
         graph = gtsam.NonlinearFactorGraph()
         a = _frame(-pose[2])
         graph.add(gtsam.PriorFactorPose2(_x(0), gtsam.Pose2(*pose), gtsam.noiseModel.Gaussian.Covariance(a @ cov @ a.T)))
-        graph.add(gtsam.PriorFactorVector(_b(0), np.zeros(1), gtsam.noiseModel.Diagonal.Variances(np.array([bias_var]))))
+        graph.add(gtsam.PriorFactorVector(_b(segment), np.zeros(1),
+                                          gtsam.noiseModel.Diagonal.Variances(np.array([bias_var]))))
         values = gtsam.Values()
         values.insert(_x(0), gtsam.Pose2(*pose))
-        values.insert(_b(0), np.zeros(1))
-        self._update(graph, values, {_x(0): t, _b(0): t}, [], tag=None)
+        values.insert(_b(segment), np.zeros(1))
+        self._update(graph, values, {_x(0): t, _b(segment): t}, [], owners=None)
 
     # -- building factors -----------------------------------------------------------------
     def _event_factor(self, ev) -> gtsam.NonlinearFactor:
         if isinstance(ev, Relative):
             a = _frame(-ev.z[2])
             noise = gtsam.noiseModel.Gaussian.Covariance(a @ ev.cov @ a.T)
-            return gtsam.BetweenFactorPose2(_x(self.keys[ev.t0]), _x(self.keys[ev.t1]), gtsam.Pose2(*ev.z), noise)
+            return gtsam.BetweenFactorPose2(_x(self.nodes[ev.t0].key), _x(self.nodes[ev.t1].key),
+                                            gtsam.Pose2(*ev.z), noise)
         assert isinstance(ev, Absolute)
-        key = [_x(self.keys[ev.t])]
+        key = _x(self.nodes[ev.t].key)
         noise = gtsam.noiseModel.Gaussian.Covariance(ev.cov)
         if ev.kind == Kind.POSITION:
-            return gtsam.CustomFactor(noise, key, partial(_position_error, ev.z.copy()))
+            return gtsam.PoseTranslationPrior2D(key, ev.z.copy(), noise)
         if ev.kind == Kind.HEADING:
-            return gtsam.CustomFactor(noise, key, partial(_heading_error, float(ev.z[0])))
-        return gtsam.CustomFactor(noise, key, partial(_range_error, ev.anchor.copy(), float(ev.z[0])))
+            return gtsam.PoseRotationPrior2D(key, gtsam.Rot2(float(ev.z[0])), noise)
+        return gtsam.CustomFactor(noise, [key], partial(_range_error, ev.anchor.copy(), float(ev.z[0])))
 
-    def _interval_factors(self, group: dict, graph: gtsam.NonlinearFactorGraph) -> None:
+    def _interval_factors(self, g: NodeGroup) -> list[gtsam.NonlinearFactor]:
         c = self.config
-        k0, k1 = self.keys[group["t_prev"]], self.keys[group["t"]]
-        dt = group["t"] - group["t_prev"]
-        q = np.array([c.motion_sigma_xy ** 2, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2]) * dt
-        graph.add(gtsam.BetweenFactorPose2(_x(k0), _x(k1), gtsam.Pose2(), gtsam.noiseModel.Diagonal.Variances(q)))
-        qb = np.array([max(c.gyro_bias_walk ** 2 * dt, 1e-18)])
-        graph.add(gtsam.BetweenFactorVector(_b(k0), _b(k1), np.zeros(1), gtsam.noiseModel.Diagonal.Variances(qb)))
-        if group["gyro"] is not None:
-            z, gdt, var = group["gyro"]
-            noise = gtsam.noiseModel.Diagonal.Variances(np.array([var]))
-            graph.add(gtsam.CustomFactor(noise, [_x(k0), _x(k1), _b(k1)], partial(_gyro_error, z, gdt)))
+        k0, k1 = self.nodes[g.t_prev].key, self.nodes[g.t].key
+        out = []
+        if not any(isinstance(ev, Relative) and ev.t0 == g.t_prev for ev in g.events):
+            dt = g.t - g.t_prev
+            q = np.array([c.motion_sigma_xy ** 2, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2]) * dt
+            out.append(gtsam.BetweenFactorPose2(_x(k0), _x(k1), gtsam.Pose2(*g.motion),
+                                                gtsam.noiseModel.Diagonal.Variances(q)))
+        if g.segment != g.prev_segment:
+            var = c.gyro_bias_walk ** 2 * c.gyro_bias_segment * (g.segment - g.prev_segment)
+            out.append(gtsam.BetweenFactorVector(_b(g.prev_segment), _b(g.segment), np.zeros(1),
+                                                 gtsam.noiseModel.Diagonal.Variances(np.array([var]))))
+        if g.gyro is not None:
+            out.append(self._gyro_factor(_x(k0), _x(k1), _b(g.segment), g.gyro, float(g.pose[2]), g.bias))
+        return out
 
-    def replace_from(self, stamp: float, groups: list[dict], ekf=None) -> None:
+    @staticmethod
+    def _gyro_factor(x0: int, x1: int, b: int, gyro: GyroInterval, yaw1: float, bias: float) -> gtsam.NonlinearFactor:
+        """e = wrap(yaw_1 - yaw_0 + b dt - z), kept as a linear factor.
+
+        The error is linear in the variables' local coordinates (a Pose2's third tangent
+        coordinate is exactly its yaw change, a vector's is its difference), so the Jacobian
+        [[0, 0, -1], [0, 0, 1], [dt]] holds at every linearisation point and a
+        gtsam.LinearContainerFactor represents the factor exactly, without a Python callback at
+        each relinearisation. It is linearised at yaw_1 (the filter's estimate), bias, and
+        yaw_0 = yaw_1 - (z - bias dt), where e = 0; any point within pi of the estimate would do.
+        """
+        yaw0 = yaw1 - (gyro.z - bias * gyro.dt)
+        noise = gtsam.noiseModel.Diagonal.Variances(np.array([gyro.var]))
+        linear = gtsam.JacobianFactor(x0, _GYRO_J0, x1, _GYRO_J1, b, np.array([[gyro.dt]]), np.zeros(1), noise)
+        point = gtsam.Values()
+        point.insert(x0, gtsam.Pose2(0.0, 0.0, yaw0))
+        point.insert(x1, gtsam.Pose2(0.0, 0.0, yaw1))
+        point.insert(b, np.array([bias]))
+        return gtsam.LinearContainerFactor(linear, point)
+
+    def replace_from(self, stamp: float, groups: list[NodeGroup]) -> None:
         """Drop every factor owned by nodes at or after `stamp` and add `groups` in their place.
 
         Changes are queued and reach the smoother at the next query, so that the measurements of
         one step cost one smoother update."""
-        for t in [t for t in self.factors if t >= stamp]:
-            self._remove.extend(self.factors.pop(t))
+        for t, node in self.nodes.items():
+            if t >= stamp and node.factors:
+                self._remove.extend(node.factors)
+                node.factors = []
         self._pending = [(t, f) for t, f in self._pending if t < stamp]
+        self._cache = None
         for g in groups:
-            t = g["t"]
-            if t not in self.keys:
-                self.keys[t] = self.next_key
+            node = self.nodes.get(g.t)
+            if node is None:
+                node = self.nodes[g.t] = _Node(self.next_key, g.segment, [])
                 self.next_key += 1
-            k = self.keys[t]
-            if _x(k) not in self._inserted:
-                self._values[k] = (t, g["pose"], g["bias"])
-            graph = gtsam.NonlinearFactorGraph()
-            if g["t_prev"] is not None:
-                self._interval_factors(g, graph)
-            for ev in g["events"]:
-                graph.add(self._event_factor(ev))
-            self._pending.extend((t, graph.at(i)) for i in range(graph.size()))
+                self._new_poses[node.key] = g.pose
+            elif node.key in self._new_poses:
+                self._new_poses[node.key] = g.pose
+            if g.segment not in self._biases:
+                self._biases.add(g.segment)
+                self._new_biases[g.segment] = g.bias
+            elif g.segment in self._new_biases:
+                self._new_biases[g.segment] = g.bias
+            self._new_stamps[_x(node.key)] = g.t
+            self._new_stamps[_b(g.segment)] = max(g.t, self._new_stamps.get(_b(g.segment), g.t))
+            if g.t >= self._newest:
+                self._newest, self._newest_segment = g.t, g.segment
+            if g.t_prev is not None:
+                self._pending.extend((g.t, f) for f in self._interval_factors(g))
+            self._pending.extend((g.t, self._event_factor(ev)) for ev in g.events)
 
     def add_events(self, t: float, events: list) -> None:
         """Add accepted measurements at the (already present) node t."""
         self._pending.extend((t, self._event_factor(ev)) for ev in events)
+        self._cache = None
 
     def _flush(self) -> None:
         if not self._pending and not self._remove:
@@ -177,45 +219,53 @@ class GraphBackend:
         for _, f in self._pending:
             graph.add(f)
         values = gtsam.Values()
-        stamps = {}
-        for k, (t, pose, bias) in self._values.items():
+        for k, pose in self._new_poses.items():
             values.insert(_x(k), gtsam.Pose2(*pose))
-            values.insert(_b(k), np.array([bias]))
-            stamps[_x(k)] = stamps[_b(k)] = t
-            self._inserted.add(_x(k))
-        self._update(graph, values, stamps, self._remove, tag=[t for t, _ in self._pending])
-        self._pending, self._values, self._remove = [], {}, []
+        for segment, bias in self._new_biases.items():
+            values.insert(_b(segment), np.array([bias]))
+        stamps = self._new_stamps
+        if self.fixed_lag:
+            # The newest bias stays in the window however long ago its segment began.
+            stamps[_b(self._newest_segment)] = self._newest
+        self._update(graph, values, stamps, self._remove, owners=[t for t, _ in self._pending])
+        self._pending, self._new_poses, self._new_biases, self._new_stamps, self._remove = [], {}, {}, {}, []
         # One update is one Gauss-Newton step from the old linearisation point; the extra ones
         # move the linearisation point, so the estimate converges to the graph's optimum.
         for _ in range(self.config.smoother_iterations):
-            self._update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, [], tag=None)
+            self._update(gtsam.NonlinearFactorGraph(), gtsam.Values(), {}, [], owners=None)
 
-    def _update(self, graph, values, stamps, remove, tag) -> None:
+    def _update(self, graph, values, stamps, remove, owners) -> None:
         if self.fixed_lag:
             self.smoother.update(graph, values, stamps, remove)
-            idx = list(self.smoother.getISAM2Result().getNewFactorsIndices())
+            idx = self.smoother.getISAM2Result().getNewFactorsIndices()
         else:
-            idx = list(self.smoother.update(graph, values, remove).getNewFactorsIndices())
-        if tag is not None:
-            for t, i in zip(tag, idx):
-                self.factors.setdefault(t, []).append(i)
+            idx = self.smoother.update(graph, values, remove).getNewFactorsIndices()
+        if owners is not None:
+            for t, i in zip(owners, idx):
+                node = self.nodes.get(t)
+                if node is not None:  # else forgotten while its factors were queued: never replaced
+                    node.factors.append(i)
 
     def forget_before(self, stamp: float) -> None:
         """Stop tracking nodes older than `stamp`; their factors stay in the smoother."""
-        for t in [t for t in self.keys if t < stamp]:
-            del self.keys[t]
-            self.factors.pop(t, None)
+        for t in [t for t in self.nodes if t < stamp]:
+            del self.nodes[t]
 
     # -- queries ----------------------------------------------------------------------------
     def estimate(self, stamp: float) -> tuple[np.ndarray, np.ndarray, float, float]:
         """(pose, 3x3 world-frame additive covariance, bias, bias variance) at node `stamp`."""
         self._flush()
-        k = self.keys[stamp]
+        if self._cache is not None and self._cache[0] == stamp:
+            pose, cov, b, bv = self._cache[1]
+            return pose.copy(), cov.copy(), b, bv
+        node = self.nodes[stamp]
         sm = self.smoother
-        p = sm.calculateEstimatePose2(_x(k))
+        p = sm.calculateEstimatePose2(_x(node.key))
         pose = np.array([p.x(), p.y(), p.theta()])
         a = _frame(pose[2])
-        cov = a @ sm.marginalCovariance(_x(k)) @ a.T
-        b = float(sm.calculateEstimateVector(_b(k))[0])
-        bv = float(sm.marginalCovariance(_b(k))[0, 0])
-        return pose, 0.5 * (cov + cov.T), b, bv
+        cov = a @ sm.marginalCovariance(_x(node.key)) @ a.T
+        b = float(sm.calculateEstimateVector(_b(node.segment))[0])
+        bv = float(sm.marginalCovariance(_b(node.segment))[0, 0])
+        cov = 0.5 * (cov + cov.T)
+        self._cache = (stamp, (pose.copy(), cov.copy(), b, bv))
+        return pose, cov, b, bv

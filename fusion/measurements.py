@@ -9,7 +9,8 @@ from enum import IntEnum
 
 import numpy as np
 
-__all__ = ["Kind", "Relative", "Absolute", "wheel_increment", "action_increment", "DiscreteAction"]
+__all__ = ["Kind", "Relative", "Absolute", "GyroInterval", "NodeGroup", "MOTION_KINDS", "wheel_increment",
+           "action_increment", "DiscreteAction"]
 
 
 class Kind(IntEnum):
@@ -22,6 +23,10 @@ class Kind(IntEnum):
     POSITION = 4
     HEADING = 5
     RANGE = 6
+
+
+# Increments that may serve as the motion prior's mean over the node intervals they span.
+MOTION_KINDS = (Kind.ODOMETRY, Kind.WHEEL, Kind.ACTION)
 
 
 class DiscreteAction(IntEnum):
@@ -78,6 +83,40 @@ class Absolute:
     @property
     def earliest(self) -> float:
         return self.t
+
+
+@dataclass(frozen=True)
+class GyroInterval:
+    """Rate-gyro samples preintegrated over one node interval: `z` (rad) is the integral of the
+    measured rate over `dt` (s), a measurement of yaw(t) - yaw(t_prev) + bias * dt with white-noise
+    variance `var` (rad^2)."""
+
+    z: float
+    dt: float
+    var: float
+
+
+@dataclass(frozen=True)
+class NodeGroup:
+    """What one node contributes to a factor graph, built by the estimator for the graph backend.
+
+    t: the node's stamp (s); t_prev: the previous node's (None for the oldest node kept).
+    pose (x, y, yaw; world frame) and bias (rad/s): the filter's estimate after the node, used as
+    the smoother's initial values for new variables.
+    motion: mean (dx, dy, dyaw) of the motion prior over (t_prev, t], in the frame at t_prev.
+    segment, prev_segment: gyro-bias segments of t and t_prev (the bias is constant within one).
+    gyro: the interval's accepted gyro measurement, if any; events: the accepted measurements at t.
+    """
+
+    t: float
+    t_prev: float | None
+    pose: np.ndarray
+    bias: float
+    motion: np.ndarray
+    segment: int
+    prev_segment: int | None
+    gyro: GyroInterval | None
+    events: list
 
 
 def wheel_increment(distance: float, dyaw: float, cov2: np.ndarray, lateral_var: float

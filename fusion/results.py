@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["State", "GoalEstimate", "SourceHealth"]
+__all__ = ["State", "GoalEstimate", "SourceHealth", "SourceCounts"]
 
 
 @dataclass(frozen=True)
@@ -56,3 +56,26 @@ class SourceHealth:
     late: int
     last_nis: float | None
     last_stamp: float | None
+
+
+@dataclass
+class SourceCounts:
+    """Running decision counts of one source: fused, refused (gate or age), and refused as late."""
+
+    accepted: int = 0
+    rejected: int = 0
+    late: int = 0
+
+    def count(self, accepted: bool | None) -> None:
+        """Count one gating decision (None, a measurement the filter could not use, is a refusal)."""
+        if accepted:
+            self.accepted += 1
+        else:
+            self.rejected += 1
+
+    def count_late(self) -> None:
+        self.rejected += 1
+        self.late += 1
+
+    def copy(self) -> "SourceCounts":
+        return replace(self)

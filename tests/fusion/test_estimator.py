@@ -37,18 +37,26 @@ def test_position_fix_halves_variance(backend):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_exact_odometry_composes(backend):
-    """Four exact quarter turns of a 1 m square end where they started, with the covariance of
-    the composition: sum of the rotated increment covariances plus the lever arms."""
+    """Four exact 1 m steps, each followed by a quarter turn, end where they started, with the
+    covariance of the composition. With prior variance p on x, y, yaw and increment covariance
+    diag(a, a, b): translation noise adds 4a on x and y; the yaw noise of increment j (b each)
+    rotates the rest of the path about pose j, moving the end by b times the lever arm
+    perp(p_4 - p_j) = (0, -1), (1, -1), (1, 0) for the poses (1, 0), (1, 1), (0, 1) (the prior's
+    yaw acts at the origin, lever 0). So, in closed form,
+    cov = [[p + 4a + 2b, -b, 2b], [-b, p + 4a + 2b, -2b], [2b, -2b, p + 4b]]."""
+    p, a, b = 1e-6, 1e-4, 1e-6
     est = Estimator(EstimatorConfig(backend=backend, motion_sigma_xy=1e3, motion_sigma_yaw=1e3))
-    est.reset()
+    est.reset(cov=np.diag([p, p, p]))
     d = np.array([1.0, 0.0, math.pi / 2])
     for k in range(4):
-        est.add_odometry(float(k), float(k + 1), d, np.diag([1e-4, 1e-4, 1e-6]))
+        est.add_odometry(float(k), float(k + 1), d, np.diag([a, a, b]))
     s = est.state()
-    np.testing.assert_allclose(s.pose, [0.0, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(s.pose, [0.0, 0.0, 0.0], atol=1e-9)
     assert s.t == 4.0
-    # Position variance grows with each step: at least the sum of the four translation variances.
-    assert s.cov[0, 0] > 2 * 1e-4 and s.cov[1, 1] > 2 * 1e-4
+    expected = np.array([[p + 4 * a + 2 * b, -b, 2 * b], [-b, p + 4 * a + 2 * b, -2 * b], [2 * b, -2 * b, p + 4 * b]])
+    # The motion prior (variance 1e6 m^2 per second, centred on the odometry) adds information
+    # of order 1e-6 per step: far below the tolerance.
+    np.testing.assert_allclose(s.cov, expected, rtol=1e-6, atol=1e-12)
 
 
 def test_wheel_arc_closed_form():
@@ -130,9 +138,19 @@ def test_backends_agree_on_the_same_stream():
     np.testing.assert_allclose(np.diag(isam.cov), np.diag(lag.cov), rtol=0.05)
 
 
-def test_isam2_matches_batch_levenberg_marquardt():
+# Relinearisation settings under which iSAM2 converges to its graph's optimum at every query; the
+# defaults (gtsam's) trade that last few millimetres for speed.
+CONVERGED = {"relinearize_threshold": 0.05, "relinearize_skip": 1, "smoother_iterations": 1}
+
+
+@pytest.mark.parametrize("settings,atol", [(CONVERGED, 1e-3), ({}, 1.5e-2)], ids=["converged", "defaults"])
+def test_isam2_matches_batch_levenberg_marquardt(settings, atol):
+    """iSAM2 takes one Gauss-Newton step per update and relinearises only variables whose delta
+    passed the threshold: with a threshold of 5 cm checked at every update, plus one more update
+    per query, it sits within a millimetre of LM on the same factors; with gtsam's defaults (10 cm,
+    checked every 10th update, no extra update) within 1.5 cm on this stream (measured: 1.0 cm)."""
     s = make_stream(np.random.default_rng(3), 40)
-    est = make("isam2")
+    est = make("isam2", **settings)
     feed(est, s.calls)
     est.state()
     isam = est._graph.smoother
@@ -149,16 +167,17 @@ def test_isam2_matches_batch_levenberg_marquardt():
     for key in initial.keys():
         if gtsam.Symbol(key).chr() == ord("x"):
             a, b = initial.atPose2(key), batch.atPose2(key)
-            # iSAM2 takes one Gauss-Newton step per update and relinearises only variables whose
-            # delta passed the threshold, so it sits within a fraction of a millimetre of LM.
-            np.testing.assert_allclose([a.x(), a.y(), a.theta()], [b.x(), b.y(), b.theta()], atol=1e-3)
+            np.testing.assert_allclose([a.x(), a.y(), a.theta()], [b.x(), b.y(), b.theta()], atol=atol)
 
 
 # -- out of order -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_shuffled_arrival_within_window_equals_in_order(backend):
     s = make_stream(np.random.default_rng(11), 30, positions=True)
-    in_order = make(backend, history_window=10.0)
+    # The smoothers converge at each query, so that what differs is the replay, not how far
+    # relinearisation has got along each arrival order.
+    settings = {} if backend == "ekf" else CONVERGED
+    in_order = make(backend, history_window=10.0, **settings)
     feed(in_order, s.calls)
     # Shuffle inside blocks of 3 steps (well inside the 10 s window).
     rng = np.random.default_rng(5)
@@ -173,7 +192,7 @@ def test_shuffled_arrival_within_window_equals_in_order(backend):
         block = blocks[b]
         shuffled.extend(block[i] for i in rng.permutation(len(block)))
     assert shuffled != calls
-    late = make(backend, history_window=10.0)
+    late = make(backend, history_window=10.0, **settings)
     feed(late, shuffled)
     a, b = in_order.state(), late.state()
     # The EKF replays to the same arithmetic; iSAM2 relinearises along a different path, which
