@@ -22,8 +22,8 @@ TURN_AND_FORWARD = ("FORWARD", "LEFT", "RIGHT")
 
 
 def target_rows(res: dict[str, Any]) -> list[tuple[str, str, bool]]:
-    """(target, measured, met) for the release targets:
-    both modalities: translation error (mean of |dx|, |dy|) <= 1/3 of the action prior's and
+    """(target, measured, met) for the release targets (the first release's, then those of
+    ``accuracy_rows``): both modalities: translation error (mean of |dx|, |dy|) <= 1/3 of the action prior's and
     dyaw error <= 1/3 of the prior's for every action; RGB only and depth only: better than the
     prior; 2-sigma coverage per axis within 0.80-0.98 (both modalities)."""
     rows = []
@@ -49,6 +49,47 @@ def target_rows(res: dict[str, Any]) -> list[tuple[str, str, bool]]:
             err, prior = sum(m["mae"]), sum(m["prior_mae"])
             rows.append((f"{act} {sub} only better than prior (sum of MAEs)", f"{err:.2f} vs {prior:.2f}",
                          err < prior))
+    return rows + accuracy_rows(res)
+
+
+def _translation(mae: Sequence[float]) -> float:
+    """Mean of the dx and dy MAEs (cm)."""
+    return (mae[0] + mae[1]) / 2
+
+
+def accuracy_rows(res: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """(target, measured, met) for the absolute targets of a VOT that starts a geometric
+    refinement and stands in when it fails: both modalities, every action: mean of the dx, dy
+    MAEs <= 1.0 cm, dyaw MAE <= 0.4 deg, 2-sigma coverage per axis in 0.85-0.99 and NEES in
+    2.5-3.5; depth only: translation and dyaw MAE within 1.15x of both modalities'; RGB only:
+    FORWARD translation <= 0.6x the prior's."""
+    rows = []
+    subsets = res["subsets"]
+    both = subsets.get("rgb+depth", {}).get("per_action", {})
+    depth = subsets.get("depth", {}).get("per_action", {})
+    for act in TURN_AND_FORWARD:
+        m = both.get(act)
+        if m is None:
+            continue
+        t = _translation(m["mae"])
+        rows.append((f"{act} mean dx, dy MAE <= 1.0 cm (rgb+depth)", f"{t:.2f} cm", t <= 1.0))
+        rows.append((f"{act} dyaw MAE <= 0.4 deg (rgb+depth)", f"{m['mae'][2]:.2f} deg",
+                     m["mae"][2] <= 0.4))
+        rows.append((f"{act} 2-sigma coverage in 0.85-0.99 (rgb+depth)",
+                     "/".join(f"{c:.2f}" for c in m["frac2"]),
+                     all(0.85 <= c <= 0.99 for c in m["frac2"])))
+        rows.append((f"{act} NEES in 2.5-3.5 (rgb+depth)", f"{m['nees']:.2f}",
+                     2.5 <= m["nees"] <= 3.5))
+        d = depth.get(act)
+        if d is not None:
+            rt, ry = _translation(d["mae"]) / t, d["mae"][2] / m["mae"][2]
+            rows.append((f"{act} depth only within 1.15x of rgb+depth (translation, dyaw)",
+                         f"{rt:.2f}x, {ry:.2f}x", rt <= 1.15 and ry <= 1.15))
+    fw = subsets.get("rgb", {}).get("per_action", {}).get("FORWARD")
+    if fw is not None:
+        t, tp = _translation(fw["mae"]), _translation(fw["prior_mae"])
+        rows.append(("FORWARD rgb only translation <= 0.6x prior", f"{t:.2f} vs {tp:.2f} cm "
+                     f"({t / tp:.2f}x)", t <= 0.6 * tp))
     return rows
 
 

@@ -39,3 +39,25 @@ def test_card_cli_writes_markdown(tmp_path):
     text = (tmp_path / "card.md").read_text()
     assert "## Release targets" in text and "## For comparison: other" in text and "trained here" in text
     assert text.count("| FORWARD |") == 6  # three subsets, twice
+
+
+def test_accuracy_targets_are_judged_from_the_numbers():
+    from vo_model.card import accuracy_rows
+
+    res = _eval([0.8, 1.1, 0.3])
+    # The subsets of _eval share one dict: give depth only its own, with a worse LEFT.
+    depth_left = _per_action([1.2, 1.3, 0.3], [3.0, 6.0, 3.0], [0.95, 0.90, 0.99])
+    res["subsets"]["depth"] = {"per_action": dict(res["subsets"]["depth"]["per_action"], LEFT=depth_left)}
+    rows = {t: (m, ok) for t, m, ok in accuracy_rows(res)}
+    assert rows["FORWARD mean dx, dy MAE <= 1.0 cm (rgb+depth)"] == ("0.95 cm", True)
+    assert rows["FORWARD dyaw MAE <= 0.4 deg (rgb+depth)"][1]
+    assert rows["FORWARD 2-sigma coverage in 0.85-0.99 (rgb+depth)"][1]  # 0.99 is inside
+    assert rows["RIGHT NEES in 2.5-3.5 (rgb+depth)"][1]
+    assert rows["FORWARD depth only within 1.15x of rgb+depth (translation, dyaw)"][1]
+    # LEFT depth only: 1.25 / 0.95 = 1.32x the translation error of both modalities.
+    assert rows["LEFT depth only within 1.15x of rgb+depth (translation, dyaw)"] == ("1.32x, 1.00x", False)
+    # RGB only FORWARD: 0.95 cm against a 4.5 cm prior.
+    assert rows["FORWARD rgb only translation <= 0.6x prior"] == ("0.95 vs 4.50 cm (0.21x)", True)
+    worse = _eval([2.0, 2.0, 0.5])
+    rows = {t: ok for t, _, ok in accuracy_rows(worse)}
+    assert not rows["LEFT mean dx, dy MAE <= 1.0 cm (rgb+depth)"] and not rows["LEFT dyaw MAE <= 0.4 deg (rgb+depth)"]
