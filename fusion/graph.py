@@ -225,7 +225,13 @@ class GraphBackend:
             values.insert(_b(segment), np.array([bias]))
         stamps = self._new_stamps
         if self.fixed_lag:
-            # The newest bias stays in the window however long ago its segment began.
+            # A variable leaves the window a lag after the last factor that touched it arrived: a
+            # node more than a lag after its predecessor must not find that predecessor being
+            # marginalised in the update that links them. The newest bias stays in the window
+            # however long ago its segment began.
+            for _, f in self._pending:
+                for key in f.keys():
+                    stamps[key] = self._newest
             stamps[_b(self._newest_segment)] = self._newest
         self._update(graph, values, stamps, self._remove, owners=[t for t, _ in self._pending])
         self._pending, self._new_poses, self._new_biases, self._new_stamps, self._remove = [], {}, {}, {}, []
