@@ -177,14 +177,18 @@ class GraphBackend:
 
     def replace_from(self, stamp: float, groups: list[NodeGroup]) -> None:
         """Drop every factor owned by nodes at or after `stamp` and add `groups` in their place.
+        The estimator replays whole suffixes of its history, so `groups` are those nodes, from
+        `stamp` on.
 
         Changes are queued and reach the smoother at the next query, so that the measurements of
         one step cost one smoother update."""
-        for t, node in self.nodes.items():
-            if t >= stamp and node.factors:
+        for g in groups:
+            node = self.nodes.get(g.t)
+            if node is not None and node.factors:
                 self._remove.extend(node.factors)
                 node.factors = []
-        self._pending = [(t, f) for t, f in self._pending if t < stamp]
+        if self._pending and self._pending[-1][0] >= stamp:
+            self._pending = [(t, f) for t, f in self._pending if t < stamp]
         self._cache = None
         for g in groups:
             node = self.nodes.get(g.t)
