@@ -30,6 +30,8 @@ _EXPORTS = {
     "load_pretrained": "pretrained",
     "PairCollection": "schema",
     "atomic_write": "files", "file_sha256": "files",
+    "RGBDRefiner": "refine", "RefineParams": "refine", "RefineResult": "refine", "RGBDFrame": "refine",
+    "PinholeIntrinsics": "refine", "start_guess": "refine",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,0 +1,1003 @@
+"""Geometric refinement of a VO increment by dense RGB-D alignment (OpenCV ``cv2.Odometry``).
+
+The learned VOT gives an increment good to a few centimetres; a dense alignment of the two frames
+started close enough to the truth brings it to a few millimetres. ``RGBDRefiner.refine`` takes
+frames t and t+1, a start guess (an SE(2) body increment, e.g. the VOT's translation with the
+gyro's integrated yaw), and returns the refined increment, a 3x3 covariance and a failure check
+that needs no ground truth.
+
+Frames and units
+----------------
+- Body frame (REP-103): x forward, y left, z up; the origin on the floor below the camera. An
+  increment is (dx, dy, dyaw): the body at t+1 in the body frame at t (metres, radians).
+- Camera frame (OpenCV): x right, y down, z forward (along body x), `mount_height` metres above
+  the body origin. ``BODY_FROM_CAMERA`` is the rotation that maps camera coordinates to body ones.
+- Pixels: integer coordinates are pixel centres, so the principal point of a centred camera is
+  ((width - 1) / 2, (height - 1) / 2). RGB is (H, W, 3) uint8; depth is (H, W) z-depth along the
+  optical axis in metres, 0 = no reading.
+
+Modes and method
+----------------
+- RGB-D (depth in both frames): OpenCV's RGB_DEPTH odometry (6-DoF, photometric + ICP) on frame
+  t and frame t+1 pre-warped by the guess (``Odometry.compute`` takes no initial guess), then a
+  few planar Gauss-Newton steps on the same photometric and depth residuals from its result.
+- Depth only: the same with OpenCV's ICP (DEPTH) odometry and the depth residual.
+- RGB only: the planar photometric Gauss-Newton alone, coarse to fine from the guess. Photometric
+  alignment needs a depth for the source frame's points (OpenCV's RGB odometry too: it
+  back-projects the source pixels); without a depth sensor they are put on the floor plane,
+  which is right where the floor is seen and wrong where a wall or furniture stands below the
+  horizon, so RGB only is much weaker and its check fires often. OpenCV 5.1's RGB odometry
+  itself was not used: on noise-free renderings it moved a start 1 cm off by 3-4 cm.
+
+The covariance is the Gauss-Newton covariance of the final residuals, each axis rescaled to the
+curvature the robust cost really has along it, calibrated per mode on train-split data.
+
+OpenCV is an optional dependency (extra ``refine``: ``pip install 'modality-invariant-vo[refine]'``);
+it is imported when a refiner is made, so ``import vo_model`` works without it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from fusion import se2
+
+__all__ = [
+    "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
+    "se2_to_camera", "camera_to_se2", "reproject_frame", "floor_depth_prior", "require_cv2",
+    "start_guess", "GYRO_YAW_STD",
+]
+
+# Std (rad) of the gyro's integrated yaw over one 1 s action: white noise of 0.002 rad/s/sqrt(Hz)
+# and a bias of up to a few mrad/s in this world's IMU, with margin.
+GYRO_YAW_STD = 0.005
+
+# Columns: the camera's x (right), y (down) and z (forward) axes in body coordinates.
+BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0],
+                             [-1.0, 0.0, 0.0],
+                             [0.0, -1.0, 0.0]])
+
+MODES = ("rgbd", "rgb", "depth")
+
+
+def require_cv2():
+    """The cv2 module, or an ImportError that names the extra to install."""
+    try:
+        import cv2
+    except ImportError as e:
+        raise ImportError(
+            "vo_model.refine needs OpenCV's contrib build (cv2.Odometry): install the 'refine' "
+            "extra, pip install 'modality-invariant-vo[refine]' (opencv-contrib-python-headless)"
+        ) from e
+    if not hasattr(cv2, "Odometry"):
+        raise ImportError("vo_model.refine: this cv2 has no Odometry (OpenCV >= 5 is needed); "
+                          "install the 'refine' extra (opencv-contrib-python-headless)")
+    return cv2
+
+
+def start_guess(vot_mean: np.ndarray, vot_cov: np.ndarray, gyro_yaw: float | np.ndarray | None = None,
+                gyro_std: float = GYRO_YAW_STD) -> tuple[np.ndarray, np.ndarray]:
+    """The refinement's start and its covariance from the VOT's increment (..., 3) and
+    covariance (..., 3, 3): the VOT's translation with the gyro's integrated yaw over the step
+    (rad; the sum of the rate samples times their interval), or the VOT's yaw when `gyro_yaw` is
+    None. The gyro's yaw error is independent of the VOT's, so the yaw row and column of the
+    covariance become (0, 0, gyro_std^2)."""
+    guess = np.array(vot_mean, dtype=float)
+    cov = np.array(vot_cov, dtype=float)
+    if guess.shape[-1:] != (3,) or cov.shape != guess.shape + (3,):
+        raise ValueError(f"vot_mean / vot_cov: expected (..., 3) and (..., 3, 3), got {guess.shape} and {cov.shape}")
+    if gyro_yaw is not None:
+        if not (math.isfinite(gyro_std) and gyro_std > 0):
+            raise ValueError(f"gyro_std must be > 0 rad, got {gyro_std}")
+        guess[..., 2] = gyro_yaw
+        cov[..., 2, :] = 0.0
+        cov[..., :, 2] = 0.0
+        cov[..., 2, 2] = gyro_std ** 2
+    return guess, cov
+
+
+# --------------------------------------------------------------------------------------------
+# Camera model and frame conversions
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PinholeIntrinsics:
+    """Pinhole camera: image `width` x `height` pixels, focal lengths `fx`, `fy` and principal
+    point (`cx`, `cy`) in pixels (integer coordinates are pixel centres)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        if int(self.width) < 8 or int(self.height) < 8:
+            raise ValueError(f"intrinsics: width and height must be >= 8 pixels, got "
+                             f"{self.width}x{self.height}")
+        for name in ("fx", "fy", "cx", "cy"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or (name in ("fx", "fy") and v <= 0):
+                raise ValueError(f"intrinsics: {name} must be finite{' and > 0' if name[0] == 'f' else ''}, got {v}")
+
+    @classmethod
+    def from_hfov(cls, width: int, height: int, hfov_deg: float = 70.0) -> PinholeIntrinsics:
+        """Square pixels, centred principal point, horizontal field of view `hfov_deg` degrees."""
+        if not 0.0 < hfov_deg < 180.0:
+            raise ValueError(f"intrinsics: hfov_deg must be in (0, 180), got {hfov_deg}")
+        f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        return cls(int(width), int(height), f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+
+    @classmethod
+    def of(cls, obj: Any) -> PinholeIntrinsics:
+        """From any object with width, height, fx, fy, cx, cy attributes (e.g. the simulator's
+        camera intrinsics)."""
+        if isinstance(obj, cls):
+            return obj
+        try:
+            return cls(int(obj.width), int(obj.height), float(obj.fx), float(obj.fy),
+                       float(obj.cx), float(obj.cy))
+        except AttributeError:
+            raise TypeError(f"intrinsics: expected PinholeIntrinsics or an object with width, height, "
+                            f"fx, fy, cx, cy, got {type(obj).__name__}") from None
+
+    def resized(self, width: int, height: int) -> PinholeIntrinsics:
+        """The intrinsics of the image resized (the whole field of view) to `width` x `height`,
+        with the pixel-centre mapping u' = (u + 0.5) * width' / width - 0.5 of area resampling."""
+        sx, sy = width / self.width, height / self.height
+        return PinholeIntrinsics(int(width), int(height), self.fx * sx, self.fy * sy,
+                                 (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5)
+
+    def matrix(self) -> np.ndarray:
+        """The 3x3 camera matrix K (float64)."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+def _camera_in_body(mount_height: float) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = BODY_FROM_CAMERA
+    t[2, 3] = mount_height
+    return t
+
+
+def se2_to_camera(increment: Sequence[float] | np.ndarray, mount_height: float = 0.88) -> np.ndarray:
+    """The 4x4 transform of the camera at t+1 in the camera frame at t (maps camera-t+1
+    coordinates to camera-t coordinates) for a planar body increment (dx, dy, dyaw)."""
+    dx, dy, th = (float(v) for v in np.asarray(increment, dtype=float).reshape(3))
+    tb = np.eye(4)
+    c, s = math.cos(th), math.sin(th)
+    tb[:2, :2] = [[c, -s], [s, c]]
+    tb[:2, 3] = (dx, dy)
+    m = _camera_in_body(mount_height)
+    return _inv(m) @ tb @ m
+
+
+def camera_to_se2(transform: np.ndarray, mount_height: float = 0.88) -> tuple[np.ndarray, dict[str, float]]:
+    """The planar body increment (dx, dy, dyaw) of a 6-DoF camera transform (camera t+1 in
+    camera t, as from `se2_to_camera`) and its departure from planar motion: 'dz' (m, the body's
+    vertical translation) and 'tilt' (rad, the angle between the two bodies' z axes)."""
+    t = np.asarray(transform, dtype=float)
+    if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+        raise ValueError(f"transform: expected a finite 4x4 matrix, got shape {t.shape}")
+    m = _camera_in_body(mount_height)
+    tb = m @ t @ _inv(m)
+    r = tb[:3, :3]
+    yaw = math.atan2(r[1, 0] - r[0, 1], r[0, 0] + r[1, 1])
+    tilt = math.acos(max(-1.0, min(1.0, r[2, 2])))
+    return np.array([tb[0, 3], tb[1, 3], se2.wrap_angle(yaw)]), {"dz": float(tb[2, 3]), "tilt": tilt}
+
+
+def _affine(x: np.ndarray, m: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    """Rows of `x` (N, 3) mapped by m (3x3) and then shifted by t: x m^T + t. Written out per
+    column because a BLAS matmul with an inner size of 3 costs more in thread start-up than the
+    arithmetic on a shared machine."""
+    out = np.empty_like(x, dtype=np.float64)
+    for i in range(3):
+        out[:, i] = x[:, 0] * m[i, 0] + x[:, 1] * m[i, 1] + x[:, 2] * m[i, 2]
+        if t is not None:
+            out[:, i] += t[i]
+    return out
+
+
+def _gram(j: np.ndarray) -> np.ndarray:
+    """j^T j for j (N, 3), without BLAS (see `_affine`)."""
+    return np.einsum("ni,nj->ij", j, j)
+
+
+def _inv(t: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    r = t[:3, :3]
+    out[:3, :3] = r.T
+    out[:3, 3] = -r.T @ t[:3, 3]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Pre-warp of frame t+1 by the start guess
+# --------------------------------------------------------------------------------------------
+
+def _transfer(x0: np.ndarray, inc: np.ndarray, k: PinholeIntrinsics, mount_height: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Points `x0` (N, 3) of camera t moved into camera t+1 for the planar increment `inc`, and
+    their pixels there. Returns (x1 (N, 3), pixels (N, 2), d pixels / d increment (N, 2, 3),
+    in front (N,) bool). The derivatives are analytic: in the body frame a point moves as
+    B1 = Rz(dyaw)^T (B0 - (dx, dy, 0)), so dB1/d(dx, dy) = -Rz^T and dB1/d(dyaw) = (B1_y, -B1_x)."""
+    c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
+    # camera -> body: B = (z, -x, -y + h); only the planar part moves.
+    qx, qy = x0[:, 2] - float(inc[0]), -x0[:, 0] - float(inc[1])
+    b1x, b1y = c * qx + s * qy, -s * qx + c * qy
+    x1 = np.stack([-b1y, x0[:, 1], b1x], 1)  # body -> camera: (-B_y, -(B_z - h), B_x)
+    db = np.empty((len(x0), 2, 3))  # d(B1x, B1y) / d(dx, dy, dyaw)
+    db[:, 0, 0], db[:, 0, 1], db[:, 0, 2] = -c, -s, b1y
+    db[:, 1, 0], db[:, 1, 1], db[:, 1, 2] = s, -c, -b1x
+    dxc, dzc = -db[:, 1], db[:, 0]  # d(camera x), d(camera z); camera y does not move
+    z = x1[:, 2]
+    front = z > 1e-3
+    zs = np.where(front, z, 1.0)
+    pix = np.stack([k.fx * x1[:, 0] / zs + k.cx, k.fy * x1[:, 1] / zs + k.cy], 1)
+    jp = np.empty((len(x0), 2, 3))
+    jp[:, 0] = k.fx * (dxc - (x1[:, 0] / zs)[:, None] * dzc) / zs[:, None]
+    jp[:, 1] = -k.fy * (x1[:, 1] / zs ** 2)[:, None] * dzc
+    return x1, pix, jp, front
+
+
+def _back_project(depth: np.ndarray, k: PinholeIntrinsics, stride: int, min_depth: float,
+                  max_depth: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, cols, points (N, 3)) of the pixels of `depth` on a grid of `stride` whose depth is
+    in (min_depth, max_depth]."""
+    vv, uu = np.mgrid[stride // 2:k.height:stride, stride // 2:k.width:stride]
+    vv, uu = vv.ravel(), uu.ravel()
+    z = depth[vv, uu].astype(np.float64)
+    sel = (z > min_depth) & (z <= max_depth)
+    vv, uu, z = vv[sel], uu[sel], z[sel]
+    return vv, uu, np.stack([(uu - k.cx) / k.fx * z, (vv - k.cy) / k.fy * z, z], 1)
+
+
+class _DepthSampler:
+    """Depth of one frame at sub-pixel points: bilinear where the four neighbours are valid and
+    lie on one surface (spread within `rel_edge` of the depth), the nearest pixel across an edge
+    (a blend of two surfaces is a depth that exists nowhere), 0 where there is no valid reading or
+    the point is outside the image."""
+
+    def __init__(self, depth: np.ndarray, rel_edge: float = 0.03) -> None:
+        cv2 = require_cv2()
+        self.depth = np.ascontiguousarray(depth, dtype=np.float32)
+        self.rel_edge = rel_edge
+        # With anchor (0, 0), a 2x2 min/max filter at (x, y) covers the bilinear quad of any
+        # point in [x, x+1) x [y, y+1); the maps are read at the quad's corner.
+        kernel = np.ones((2, 2), np.uint8)
+        padded = cv2.copyMakeBorder(self.depth, 0, 1, 0, 1, cv2.BORDER_CONSTANT, value=0.0)
+        self.qmin = cv2.erode(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                              borderValue=0.0)[:-1, :-1]
+        self.qmax = cv2.dilate(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                               borderValue=0.0)[:-1, :-1]
+
+    def __call__(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        cv2 = require_cv2()
+        h, w = self.depth.shape
+        inside = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
+        bil = _sample(self.depth, px, py, cv2.INTER_LINEAR)
+        near = _sample(self.depth, px, py, cv2.INTER_NEAREST)
+        cx, cy = np.floor(px), np.floor(py)
+        lo = _sample(self.qmin, cx, cy, cv2.INTER_NEAREST)
+        hi = _sample(self.qmax, cx, cy, cv2.INTER_NEAREST)
+        smooth = (lo > 0) & (hi - lo <= self.rel_edge * lo)
+        return np.where(inside, np.where(smooth, bil, near), 0.0).astype(np.float64)
+
+
+def _sample(image: np.ndarray, px: np.ndarray, py: np.ndarray, interpolation: int) -> np.ndarray:
+    """`image` (float32, one channel) at the points (px, py) by cv2.remap; points outside read 0.
+    The points are laid out as rows of 4096 since remap refuses maps wider than 32767."""
+    cv2 = require_cv2()
+    n = len(px)
+    cols = 4096
+    rows = max(1, -(-n // cols))
+    mx = np.full(rows * cols, -10.0, np.float32)
+    my = np.full(rows * cols, -10.0, np.float32)
+    mx[:n], my[:n] = px, py
+    out = cv2.remap(image, mx.reshape(rows, cols), my.reshape(rows, cols), interpolation,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return out.ravel()[:n]
+
+
+@lru_cache(maxsize=8)
+def _rays(k: PinholeIntrinsics) -> np.ndarray:
+    """(H * W, 3) ray directions K^-1 (u, v, 1) of every pixel, row-major."""
+    v, u = np.mgrid[0:k.height, 0:k.width]
+    rays = np.stack([(u.ravel() - k.cx) / k.fx, (v.ravel() - k.cy) / k.fy, np.ones(u.size)], 1)
+    rays.setflags(write=False)
+    return rays
+
+
+def reproject_frame(gray: np.ndarray, depth: np.ndarray, transform: np.ndarray,
+                    intrinsics: PinholeIntrinsics, iterations: int = 2,
+                    max_depth: float = 10.0) -> tuple[np.ndarray, np.ndarray]:
+    """Render frame t+1 (`gray` (H, W) uint8 or float, `depth` (H, W) metres) as seen by a
+    virtual camera V whose pose relative to t+1's camera is ``inverse(transform)``, i.e.
+    `transform` maps camera-(t+1) coordinates to V coordinates. Returns (gray_v float32, depth_v
+    float32 metres, 0 = nothing seen).
+
+    With the start guess G (camera t+1 in camera t) as `transform`, V = P(t+1) G^-1 is where
+    camera t is if the guess is right, and the alignment of frame t with the rendering gives the
+    residual E = P(t)^-1 V, so camera t+1 in camera t is exactly E G. The rendering is a rigid view
+    of the scene from V up to resampling: each target pixel's depth is first taken from a z-buffer
+    splat of t+1's points, then made consistent by `iterations` fixed-point steps (back-project the
+    target pixel at its depth, map it into t+1, re-read t+1's depth there), so the intensity is
+    sampled at the exact sub-pixel position of the surface point, not at a rounded one. Target
+    pixels no point of t+1 lands on get depth 0 and the intensity of the rotation-only homography
+    (exact for the rotation), which keeps image gradients there free of artificial edges.
+    """
+    cv2 = require_cv2()
+    k = intrinsics
+    h, w = depth.shape
+    if (h, w) != (k.height, k.width):
+        raise ValueError(f"depth: shape {depth.shape} does not match the intrinsics {k.width}x{k.height}")
+    r, t = np.asarray(transform[:3, :3], float), np.asarray(transform[:3, 3], float)
+    rays = _rays(k)
+    flat = depth.ravel().astype(np.float64)
+    # 1. z-buffer splat of t+1's points into V at rounded pixels.
+    src = np.flatnonzero(flat > 0)
+    xv = _affine(rays[src] * flat[src, None], r, t)
+    zv = xv[:, 2]
+    front = zv > 1e-3
+    xv, zv = xv[front], zv[front]
+    ui = np.rint(k.fx * xv[:, 0] / zv + k.cx).astype(np.int64)
+    vi = np.rint(k.fy * xv[:, 1] / zv + k.cy).astype(np.int64)
+    inb = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    zbuf = np.full(h * w, np.inf)
+    np.minimum.at(zbuf, vi[inb] * w + ui[inb], zv[inb])
+    # 2. Fixed-point refinement of each covered target pixel's depth.
+    tgt = np.flatnonzero(np.isfinite(zbuf))
+    ray = rays[tgt]
+    z_splat = zbuf[tgt]
+    z = z_splat.copy()
+    sample = _DepthSampler(depth)
+    p1u = p1v = np.zeros(0)
+    for _ in range(max(1, iterations)):
+        x1 = _affine(ray * z[:, None] - t, r.T)  # R^T (X_v - t): the point in camera t+1
+        zz = np.where(x1[:, 2] > 1e-3, x1[:, 2], np.nan)
+        p1u = k.fx * x1[:, 0] / zz + k.cx
+        p1v = k.fy * x1[:, 1] / zz + k.cy
+        p1u, p1v = np.nan_to_num(p1u, nan=-10.0), np.nan_to_num(p1v, nan=-10.0)
+        d1 = sample(p1u, p1v)
+        z = np.where(d1 > 0, d1 * ((p1u - k.cx) / k.fx * r[2, 0] + (p1v - k.cy) / k.fy * r[2, 1] + r[2, 2]) + t[2], 0.0)
+    # A target pixel whose refined depth left its splat's surface sits on an occlusion edge.
+    consistent = (z > 1e-3) & (np.abs(z - z_splat) <= 0.02 + 0.02 * z_splat) & (z <= max_depth)
+    depth_v = np.zeros(h * w, np.float32)
+    sel = tgt[consistent]
+    depth_v[sel] = z[consistent]
+    # Every pixel samples at the rotation's homography (exact for the rotation); where the depth
+    # is known, at the surface point's exact position instead.
+    hp = _affine(rays, k.matrix() @ r.T)
+    hz = np.where(np.abs(hp[:, 2]) > 1e-9, hp[:, 2], 1e-9)
+    map_x, map_y = hp[:, 0] / hz, hp[:, 1] / hz
+    map_x[sel], map_y[sel] = p1u[consistent], p1v[consistent]
+    img = np.ascontiguousarray(gray, dtype=np.float32)
+    out = cv2.remap(img, map_x.reshape(h, w).astype(np.float32), map_y.reshape(h, w).astype(np.float32),
+                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out, depth_v.reshape(h, w)
+
+
+def floor_depth_prior(intrinsics: PinholeIntrinsics, mount_height: float = 0.88,
+                      max_depth: float = 10.0) -> np.ndarray:
+    """The z-depth (H, W) metres at which each pixel's ray meets the floor, `mount_height` m below
+    a level camera (0 above the horizon and beyond `max_depth`)."""
+    k = intrinsics
+    v = np.arange(k.height, dtype=np.float64) - k.cy
+    z = np.where(v > 0, mount_height * k.fy / np.maximum(v, 1e-9), 0.0)
+    z[z > max_depth] = 0.0
+    return np.repeat(z[:, None], k.width, 1).astype(np.float32)
+
+
+class _Level:
+    """One pyramid level of a pair: frame t's points (at depth0, camera k) and frame t+1's images,
+    with the residuals of the planar alignment and their Jacobians with respect to the increment.
+
+    Photometric residual: I1(pi(T^-1 X0)) - I0(p0) over frame t's points with an image gradient of
+    at least `min_gradient` grey levels (Sobel / 8). Depth residual: D1(pi(T^-1 X0)) - z1 (the
+    depth frame t+1 reads where the point lands minus the point's own depth there) over points
+    whose depth neighbourhood in t+1 is smooth and that agree within `max_depth_diff`; the
+    photometric term keeps only those points too when t+1 has depth (an occluded point would
+    compare two different surfaces).
+    """
+
+    def __init__(self, k: PinholeIntrinsics, depth0: np.ndarray, gray0: np.ndarray | None,
+                 gray1: np.ndarray | None, depth1: np.ndarray | None, stride: int,
+                 min_gradient: float, min_depth: float, max_depth: float) -> None:
+        cv2 = require_cv2()
+        self.k = k
+        vv, uu, self.x0 = _back_project(depth0, k, stride, min_depth, max_depth)
+        self.gray1 = self.depth1 = None
+        self.tex = np.zeros(len(self.x0), bool)
+        if gray0 is not None and gray1 is not None:
+            g0 = gray0.astype(np.float32)
+            mag = np.hypot(cv2.Sobel(g0, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(g0, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
+            self.tex = mag[vv, uu] >= min_gradient
+            self.i0 = g0[vv, uu].astype(np.float64)
+            self.gray1 = gray1.astype(np.float32)
+            self.gx1 = cv2.Sobel(self.gray1, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+            self.gy1 = cv2.Sobel(self.gray1, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        if depth1 is not None:
+            d1 = depth1.astype(np.float32)
+            self.depth1 = _DepthSampler(d1)
+            gy, gx = np.gradient(d1)
+            self.gxd, self.gyd = gx.astype(np.float32), gy.astype(np.float32)
+            # The central differences are a surface's slope only where the 3x3 neighbourhood
+            # is valid and on one surface.
+            kernel = np.ones((3, 3), np.uint8)
+            lo = cv2.erode(d1, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+            hi = cv2.dilate(d1, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+            self.smooth = ((lo > 0) & (hi - lo <= 0.05 * lo)).astype(np.float32)
+
+    def normal_equations(self, inc: np.ndarray, mount_height: float, max_depth_diff: float
+                         ) -> dict[str, Any]:
+        """Huber-weighted Gauss-Newton terms at `inc`: 'hessian' (3x3, residuals scaled by their
+        robust sigma), 'gradient' (3,), 'points' (points landing inside frame t+1),
+        'inlier_fraction' (of those with a depth reading, the share within max_depth_diff),
+        'sigma_i' (grey levels), 'sigma_d' (m)."""
+        cv2 = require_cv2()
+        k = self.k
+        out: dict[str, Any] = {"hessian": np.zeros((3, 3)), "gradient": np.zeros(3), "points": 0,
+                               "inlier_fraction": 0.0, "sigma_i": 0.0, "sigma_d": 0.0}
+        if len(self.x0) == 0:
+            return out
+        x1, pix, jp, front = _transfer(self.x0, inc, k, mount_height)
+        px, py = pix[:, 0], pix[:, 1]
+        inside = front & (px >= 0) & (py >= 0) & (px <= k.width - 1) & (py <= k.height - 1)
+        out["points"] = int(inside.sum())
+        if out["points"] < 10:
+            return out
+        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
+        use = inside
+        if self.depth1 is not None:
+            z1 = x1[:, 2]
+            dd = self.depth1(px, py)
+            rd = dd - z1
+            has = inside & (dd > 0)
+            agree = has & (np.abs(rd) <= max_depth_diff)
+            out["inlier_fraction"] = float(agree.sum() / max(1, has.sum()))
+            use = agree
+            sm = agree & (_sample(self.smooth, px, py, cv2.INTER_NEAREST) > 0)
+            if sm.sum() >= 10:
+                n = int(sm.sum())
+                c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
+                # camera z at t+1 is body x: B1x = c (z0 - dx) + s (-x0 - dy)
+                dz1 = np.stack([np.full(n, -c), np.full(n, -s), -x1[sm, 0]], 1)
+                jd = (_sample(self.gxd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 0]
+                      + _sample(self.gyd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 1] - dz1)
+                h, g, sig = _robust_terms(jd, rd[sm], 1e-3)
+                out["hessian"] += h
+                out["gradient"] += g
+                out["sigma_d"] = sig
+                out["sel_d"] = sm
+        if self.gray1 is not None:
+            sel = use & self.tex
+            if sel.sum() >= 10:
+                qx, qy = px[sel], py[sel]
+                ri = _sample(self.gray1, qx, qy, cv2.INTER_LINEAR) - self.i0[sel]
+                ji = (_sample(self.gx1, qx, qy, cv2.INTER_LINEAR)[:, None] * jp[sel, 0]
+                      + _sample(self.gy1, qx, qy, cv2.INTER_LINEAR)[:, None] * jp[sel, 1])
+                h, g, sig = _robust_terms(ji, ri, 0.5)
+                out["hessian"] += h
+                out["gradient"] += g
+                out["sigma_i"] = sig
+                out["sel_i"] = sel
+        return out
+
+    def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any], mount_height: float) -> float:
+        """The Huber cost at `inc` of the points and sigmas that `normal_equations` chose in
+        `terms` (a point that leaves the image, or the depth image, costs what a 3-sigma residual
+        costs)."""
+        cv2 = require_cv2()
+        k = self.k
+        x1, pix, _, front = _transfer(self.x0, inc, k, mount_height)
+        px, py = pix[:, 0], pix[:, 1]
+        inside = front & (px >= 0) & (py >= 0) & (px <= k.width - 1) & (py <= k.height - 1)
+        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
+        total = 0.0
+        if "sel_d" in terms:
+            sel, sig = terms["sel_d"], terms["sigma_d"]
+            dd = self.depth1(px[sel], py[sel])
+            r = np.where(inside[sel] & (dd > 0), (dd - x1[sel, 2]) / sig, 3.0)
+            total += _huber(r)
+        if "sel_i" in terms:
+            sel, sig = terms["sel_i"], terms["sigma_i"]
+            ri = _sample(self.gray1, px[sel], py[sel], cv2.INTER_LINEAR) - self.i0[sel]
+            r = np.where(inside[sel], ri / sig, 3.0)
+            total += _huber(r)
+        return total
+
+
+def _huber(x: np.ndarray, c: float = 1.345) -> float:
+    a = np.abs(x)
+    return float(np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c).sum())
+
+
+def _robust_terms(jac: np.ndarray, res: np.ndarray, sigma_floor: float
+                  ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Huber-weighted (k = 1.345 sigma) J^T W J / sigma^2 and J^T W r / sigma^2, with sigma the
+    residuals' robust spread (1.4826 MAD), floored at `sigma_floor`."""
+    sig = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), sigma_floor)
+    w = np.minimum(1.0, 1.345 * sig / np.maximum(np.abs(res), 1e-12)) / sig ** 2
+    return np.einsum("ni,n,nj->ij", jac, w, jac), np.einsum("ni,n->i", jac, w * res), sig
+
+
+def _pyramid(k: PinholeIntrinsics, levels: int, depth0: np.ndarray, gray0: np.ndarray | None,
+             gray1: np.ndarray | None, depth1: np.ndarray | None
+             ) -> list[tuple[PinholeIntrinsics, np.ndarray, Any, Any, Any]]:
+    """(k, depth0, gray0, gray1, depth1) per level, finest first. Images go through pyrDown,
+    which keeps every second pixel after smoothing (pixel u' is pixel 2u'), so the camera matrix
+    halves exactly and depths (never blended across surfaces) are taken at the even pixels."""
+    cv2 = require_cv2()
+    out = [(k, depth0, gray0, gray1, depth1)]
+    for _ in range(1, levels):
+        kk, d0, i0, i1, d1 = out[-1]
+        i0 = cv2.pyrDown(i0.astype(np.float32)) if i0 is not None else None
+        i1 = cv2.pyrDown(i1.astype(np.float32)) if i1 is not None else None
+        d0 = d0[::2, ::2]
+        d1 = d1[::2, ::2] if d1 is not None else None
+        h, w = d0.shape
+        out.append((PinholeIntrinsics(w, h, kk.fx / 2, kk.fy / 2, kk.cx / 2, kk.cy / 2), d0, i0, i1, d1))
+    return out
+
+
+def _resize_gray(gray: np.ndarray, width: int, height: int) -> np.ndarray:
+    cv2 = require_cv2()
+    if gray.shape == (height, width):
+        return gray
+    return cv2.resize(gray, (width, height), interpolation=cv2.INTER_AREA)
+
+
+def _resize_depth(depth: np.ndarray, width: int, height: int, rel_spread: float = 0.02) -> np.ndarray:
+    """Area-average depth resize on the same pixel-centre mapping as the images, keeping only
+    target pixels whose source pixels are all valid and lie on one surface (relative spread
+    below `rel_spread`): a nearest-neighbour pick would sit up to half a source pixel off the
+    position the intrinsics assume, and a plain average blends surfaces."""
+    cv2 = require_cv2()
+    if depth.shape == (height, width):
+        return depth
+    d = depth.astype(np.float32)
+    valid = (d > 0).astype(np.float32)
+    m = cv2.resize(d, (width, height), interpolation=cv2.INTER_AREA)
+    m2 = cv2.resize(d * d, (width, height), interpolation=cv2.INTER_AREA)
+    cover = cv2.resize(valid, (width, height), interpolation=cv2.INTER_AREA)
+    spread = np.sqrt(np.maximum(m2 - m * m, 0.0))
+    ok = (cover > 0.999) & (spread <= rel_spread * np.maximum(m, 1e-6))
+    return np.where(ok, m, 0.0).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------
+# Refiner
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RGBDFrame:
+    """One camera frame: `rgb` (H, W, 3) uint8 and/or `depth` (H, W) float metres (0 = no
+    reading); None or an empty array means that modality is absent."""
+
+    rgb: np.ndarray | None = None
+    depth: np.ndarray | None = None
+
+
+# Per-mode covariance calibration: variance factors (x, y, yaw) on the Gauss-Newton covariance
+# per 1000 points, and a floor std (m, m, rad) added in quadrature. Fitted on the train split
+# (600 pairs, `python -m vo_model.evaluate_refine --calibrate`, at 341x192 and 170x96, geometric
+# mean of the two fits) so that 95 % of the errors of the pairs the check passes fall within
+# 2 sigma on each axis. Errors are heavier-tailed than a Gaussian (turns in front of blank walls),
+# so the mean NEES of such a covariance stays above 3.
+DEFAULT_COV_CALIBRATION: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "rgbd": ((20.4, 20.2, 9.7), (0.0, 0.0, 0.0)),
+    "rgb": ((182.0, 17.7, 15.5), (0.0, 0.0, 0.0)),
+    "depth": ((32.3, 37.9, 10.7), (0.0, 0.0, 0.0)),
+}
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Settings of `RGBDRefiner` (units: metres, degrees where the name says so, pixels).
+
+    Alignment: `size` (width, height) to run at (None: the native size; smaller is faster);
+    `iterations` per pyramid level (finest first; the number of levels is its length);
+    `min_gradient` per level (grey levels of Sobel / 8: the textured-pixel threshold);
+    `min_depth` / `max_depth` (depths outside are ignored; OpenCV divides depths above 10 by 5000,
+    so `max_depth` may not exceed 10); `max_depth_diff` (points whose depths disagree by more
+    after the alignment are outliers); `max_translation` / `max_rotation_deg` (OpenCV reports
+    failure beyond these residual motions); `max_points_part` (share of pixels OpenCV samples);
+    `warp_iterations` (fixed-point steps of the pre-warp); `mount_height` (camera above the body
+    origin).
+
+    `aligner`: 'opencv' runs ``cv2.Odometry`` (6-DoF, on frame t+1 pre-warped by the guess) and
+    then the planar Gauss-Newton alignment from its result for `polish_iterations` iterations on
+    the finest levels (finest first; empty: no polish); 'gauss-newton' runs only the planar Gauss-Newton, on every level, from the guess.
+    RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
+    the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
+    points at the finest level of the Gauss-Newton and the covariance.
+
+    Failure check (no ground truth): fewer than `min_points` points landing in frame t+1, an
+    inlier fraction below `min_inlier_fraction` (points whose depths agree within
+    `max_depth_diff`), a non-planar 6-DoF result (|dz| > `max_dz` m or tilt > `max_tilt_deg`), a
+    correction of the guess with a squared Mahalanobis distance above `max_correction_chi2`
+    under the guess covariance plus the refined one, OpenCV reporting failure, or a last
+    Gauss-Newton step above `max_last_step` (m + m, and rad: the iteration had not settled).
+    `step_tolerance` ends a level's iterations early.
+
+    Covariance: `cov_calibration[mode]` = (variance factors, floor stds) on the Gauss-Newton
+    covariance at the result.
+    """
+
+    size: tuple[int, int] | None = None
+    iterations: tuple[int, ...] = (20, 10, 5)
+    min_gradient: tuple[float, ...] = (10.0, 10.0, 10.0)
+    min_depth: float = 0.1
+    max_depth: float = 10.0
+    max_depth_diff: float = 0.15
+    max_translation: float = 0.6
+    max_rotation_deg: float = 60.0
+    max_points_part: float = 0.07
+    warp_iterations: int = 2
+    mount_height: float = 0.88
+    min_points: int = 500
+    min_inlier_fraction: float = 0.5
+    max_dz: float = 0.02
+    max_tilt_deg: float = 1.0
+    max_correction_chi2: float = 16.27
+    point_stride: int = 2
+    floor_prior_max_depth: float = 4.0
+    curvature_step: tuple[float, float, float] | None = (0.01, 0.01, 0.005)
+    aligner: str = "opencv"
+    polish_iterations: tuple[int, ...] = (4, 4)
+    step_tolerance: float = 1e-4
+    max_last_step: float = 0.005
+    cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
+        default_factory=lambda: dict(DEFAULT_COV_CALIBRATION))
+
+    def __post_init__(self) -> None:
+        if self.size is not None:
+            if len(self.size) != 2 or min(int(v) for v in self.size) < 16:
+                raise ValueError(f"params.size must be (width, height) >= 16 pixels, got {self.size!r}")
+        if len(self.iterations) < 1 or any(int(v) < 1 for v in self.iterations):
+            raise ValueError(f"params.iterations must be positive counts, one per level, got {self.iterations!r}")
+        if len(self.min_gradient) != len(self.iterations):
+            raise ValueError(f"params.min_gradient needs one value per level ({len(self.iterations)}), "
+                             f"got {self.min_gradient!r}")
+        if not 0.0 <= self.min_depth < self.max_depth <= 10.0:
+            raise ValueError(f"params.max_depth must be <= 10 m and above params.min_depth >= 0, got "
+                             f"{self.max_depth}, {self.min_depth}")
+        for name in ("floor_prior_max_depth", "max_depth_diff", "max_translation", "max_rotation_deg", "max_points_part",
+                     "max_dz", "max_tilt_deg", "max_correction_chi2"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"params.{name} must be finite and > 0, got {v}")
+        if self.curvature_step is not None and (len(self.curvature_step) != 3 or min(self.curvature_step) <= 0):
+            raise ValueError(f"params.curvature_step must be None or 3 steps > 0 (m, m, rad), got {self.curvature_step!r}")
+        if not 0.0 <= self.min_inlier_fraction <= 1.0:
+            raise ValueError(f"params.min_inlier_fraction must be in [0, 1], got {self.min_inlier_fraction}")
+        if self.point_stride < 1 or self.warp_iterations < 1 or self.min_points < 1:
+            raise ValueError("params.point_stride, warp_iterations and min_points must be >= 1")
+        if self.aligner not in ("opencv", "gauss-newton"):
+            raise ValueError(f"params.aligner must be 'opencv' or 'gauss-newton', got {self.aligner!r}")
+        if len(self.polish_iterations) > len(self.iterations) or any(int(v) < 1 for v in self.polish_iterations):
+            raise ValueError(f"params.polish_iterations must be at most {len(self.iterations)} counts >= 1, "
+                             f"got {self.polish_iterations!r}")
+        if not (math.isfinite(self.step_tolerance) and self.step_tolerance > 0):
+            raise ValueError(f"params.step_tolerance must be > 0, got {self.step_tolerance}")
+        if not (math.isfinite(self.max_last_step) and self.max_last_step > 0):
+            raise ValueError(f"params.max_last_step must be > 0, got {self.max_last_step}")
+        for mode in MODES:
+            if mode not in self.cov_calibration:
+                raise ValueError(f"params.cov_calibration lacks mode {mode!r}")
+            scale, floor = self.cov_calibration[mode]
+            if len(scale) != 3 or len(floor) != 3 or min(scale) <= 0 or min(floor) < 0:
+                raise ValueError(f"params.cov_calibration[{mode!r}] must be (3 factors > 0, 3 stds >= 0)")
+
+
+@dataclass
+class RefineResult:
+    """What `RGBDRefiner.refine` returns.
+
+    increment: (3,) float64, (dx m, dy m, dyaw rad), the body at t+1 in the body frame at t.
+    cov: (3, 3) symmetric positive definite covariance of `increment` (m^2, m*rad, rad^2).
+    ok: the failure check passed; when False, use the start guess (or the VOT) instead.
+    reason: '' when ok, else why not: 'no image pair', 'alignment failed', 'few points',
+    'low inlier fraction', 'not planar' or 'correction too large'.
+    mode: 'rgbd', 'rgb', 'depth', or '' when nothing could be aligned.
+    diagnostics: numbers behind the check (points, inlier_fraction, dz, tilt_deg, correction_chi2,
+    photometric / depth residual sigmas, seconds).
+    """
+
+    increment: np.ndarray
+    cov: np.ndarray
+    ok: bool
+    reason: str
+    mode: str
+    diagnostics: dict[str, float] = field(default_factory=dict)
+
+
+def _image(frame: Any, name: str, attr: str) -> np.ndarray | None:
+    if isinstance(frame, Mapping):
+        x = frame.get(attr)
+    elif hasattr(frame, "rgb") or hasattr(frame, "depth"):
+        x = getattr(frame, attr, None)
+    else:
+        raise TypeError(f"{name}: expected an RGBDFrame, an object with rgb/depth attributes or a mapping, "
+                        f"got {type(frame).__name__}")
+    if x is None:
+        return None
+    if not isinstance(x, np.ndarray):
+        raise TypeError(f"{name}.{attr}: expected a numpy array or None, got {type(x).__name__}")
+    return None if x.size == 0 else x
+
+
+class RGBDRefiner:
+    """Refines SE(2) increments by dense alignment of consecutive RGB-D frames.
+
+    ``RGBDRefiner(intrinsics, params).refine(frame_t, frame_t1, guess, guess_cov=None)``:
+    `intrinsics` describe the frames as given (PinholeIntrinsics, or any object with width,
+    height, fx, fy, cx, cy); frames at another size are refused. Single-threaded OpenCV is the
+    caller's choice (``cv2.setNumThreads``); the refiner does not change it.
+    """
+
+    def __init__(self, intrinsics: Any, params: RefineParams | None = None) -> None:
+        self._cv2 = require_cv2()
+        self.intrinsics = PinholeIntrinsics.of(intrinsics)
+        self.params = params if params is not None else RefineParams()
+        if not isinstance(self.params, RefineParams):
+            raise TypeError(f"params: expected RefineParams, got {type(self.params).__name__}")
+        p = self.params
+        w, h = p.size if p.size is not None else (self.intrinsics.width, self.intrinsics.height)
+        self.work = self.intrinsics.resized(int(w), int(h))
+        self._prior = floor_depth_prior(self.work, p.mount_height, p.floor_prior_max_depth)
+        self._odometry: dict[str, Any] = {}
+
+    def _odo(self, mode: str):
+        if mode not in self._odometry:
+            cv2, p = self._cv2, self.params
+            s = cv2.OdometrySettings()
+            s.setCameraMatrix(self.work.matrix().astype(np.float32))
+            n = len(p.iterations)
+            # OpenCV 5.1's Python binding reads these two settings from the first column of an
+            # n x n matrix; a plain vector is misread (a single level, or a crash).
+            it = np.zeros((n, n), np.int32)
+            it[:, 0] = p.iterations
+            s.setIterCounts(it)
+            gm = np.zeros((n, n), np.float32)
+            gm[:, 0] = p.min_gradient
+            s.setMinGradientMagnitudes(gm)
+            s.setMinDepth(p.min_depth)
+            s.setMaxDepth(p.max_depth)
+            s.setMaxDepthDiff(p.max_depth_diff)
+            s.setMaxTranslation(p.max_translation)
+            s.setMaxRotation(p.max_rotation_deg)
+            s.setMaxPointsPart(p.max_points_part)
+            kind = {"rgbd": cv2.OdometryType_RGB_DEPTH, "rgb": cv2.OdometryType_RGB,
+                    "depth": cv2.OdometryType_DEPTH}[mode]
+            self._odometry[mode] = cv2.Odometry(kind, s, cv2.OdometryAlgoType_COMMON)
+        return self._odometry[mode]
+
+    # ------------------------------------------------------------------ input handling
+    def _check_frame(self, frame: Any, name: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+        k = self.intrinsics
+        rgb, depth = _image(frame, name, "rgb"), _image(frame, name, "depth")
+        if rgb is not None:
+            if rgb.shape != (k.height, k.width, 3):
+                raise ValueError(f"{name}.rgb: expected shape ({k.height}, {k.width}, 3) to match the "
+                                 f"intrinsics, got {rgb.shape}")
+            if rgb.dtype != np.uint8:
+                raise TypeError(f"{name}.rgb: expected uint8, got {rgb.dtype}")
+        if depth is not None:
+            if depth.shape != (k.height, k.width):
+                raise ValueError(f"{name}.depth: expected shape ({k.height}, {k.width}) to match the "
+                                 f"intrinsics, got {depth.shape}")
+            if not np.issubdtype(depth.dtype, np.floating):
+                raise TypeError(f"{name}.depth: expected float metres, got {depth.dtype}")
+            if not np.all(np.isfinite(depth)) or depth.min() < 0:
+                raise ValueError(f"{name}.depth: values must be finite metres >= 0 (0 = no reading)")
+        return rgb, depth
+
+    @staticmethod
+    def _check_guess(guess: Any, guess_cov: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        g = np.asarray(guess, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"guess: expected a finite (dx, dy, dyaw) increment, got {guess!r}")
+        if guess_cov is None:
+            return g, None
+        c = np.asarray(guess_cov, dtype=float)
+        if c.shape != (3, 3) or not np.all(np.isfinite(c)):
+            raise ValueError(f"guess_cov: expected a finite 3x3 matrix, got shape {c.shape}")
+        if not np.allclose(c, c.T, rtol=1e-6, atol=1e-12):
+            raise ValueError("guess_cov: must be symmetric")
+        if np.linalg.eigvalsh(c).min() <= 0:
+            raise ValueError("guess_cov: must be positive definite")
+        return g, c
+
+    # ------------------------------------------------------------------ the alignment
+    def refine(self, frame_t: Any, frame_t1: Any, guess: Sequence[float] | np.ndarray,
+               guess_cov: np.ndarray | None = None) -> RefineResult:
+        """Refine the increment from frame t to frame t+1, starting at `guess` (dx m, dy m,
+        dyaw rad; body at t+1 in body at t). `guess_cov` (3x3), when given, is the guess's
+        covariance, used by the failure check to judge the size of the correction. Uses RGB-D
+        when both frames have RGB and depth, else RGB only, else depth only."""
+        import time
+
+        start, cpu_start = time.perf_counter(), time.process_time()
+        rgb0, dep0 = self._check_frame(frame_t, "frame_t")
+        rgb1, dep1 = self._check_frame(frame_t1, "frame_t1")
+        g, gcov = self._check_guess(guess, guess_cov)
+        p = self.params
+        has_rgb = rgb0 is not None and rgb1 is not None
+        has_depth = (dep0 is not None and dep1 is not None
+                     and min(np.count_nonzero(dep0), np.count_nonzero(dep1)) >= p.min_points)
+        mode = "rgbd" if has_rgb and has_depth else "rgb" if has_rgb else "depth" if has_depth else ""
+        if not mode:
+            return self._unusable(g, gcov, "no image pair", "", {})
+        cv2, k = self._cv2, self.work
+        w, h = k.width, k.height
+        gray0 = gray1 = None
+        if has_rgb:
+            gray0 = _resize_gray(cv2.cvtColor(rgb0, cv2.COLOR_RGB2GRAY), w, h)
+            gray1 = _resize_gray(cv2.cvtColor(rgb1, cv2.COLOR_RGB2GRAY), w, h)
+        if mode == "rgb":
+            d0 = d1 = self._prior
+        else:
+            d0, d1 = (_resize_depth(np.minimum(d, p.max_depth + 1.0), w, h) for d in (dep0, dep1))
+            d0 = np.where(d0 <= p.max_depth, d0, 0.0).astype(np.float32)
+            d1 = np.where(d1 <= p.max_depth, d1, 0.0).astype(np.float32)
+        gn_iters = tuple(p.iterations) if (mode == "rgb" or p.aligner == "gauss-newton") else tuple(p.polish_iterations)
+        n_gn = len(gn_iters)
+        planar = {"dz": 0.0, "tilt": 0.0}
+        inc, aligned = g, True
+        if mode != "rgb" and p.aligner == "opencv":
+            tcam, aligned = self._opencv(mode, gray0, d0, gray1, d1, g)
+            if tcam is None:
+                return self._unusable(g, gcov, "alignment failed", mode, {})
+            inc, planar = camera_to_se2(tcam, p.mount_height)
+        use_rgb = mode != "depth"
+        pyr = _pyramid(k, max(1, n_gn), d0, gray0 if use_rgb else None, gray1 if use_rgb else None,
+                       d1 if mode != "rgb" else None)
+        levels = [_Level(kk, dd0, i0, i1, dd1, p.point_stride if lvl == 0 else 1, p.min_gradient[lvl],
+                         p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr)]
+        if n_gn > 0:
+            inc, converged = self._gauss_newton(levels, inc, gn_iters)
+            aligned = aligned and converged
+        stats = levels[0].normal_equations(inc, p.mount_height, p.max_depth_diff)
+        hess = stats["hessian"]
+        if p.curvature_step is not None and stats["points"] >= 10:
+            hess = self._profile_hessian(levels[0], inc, stats)
+        cov = self._covariance(mode, hess, stats["points"])
+        diag: dict[str, float] = {
+            "points": float(stats["points"]), "inlier_fraction": float(stats["inlier_fraction"]),
+            "sigma_photometric": float(stats["sigma_i"]), "sigma_depth": float(stats["sigma_d"]),
+            "dz": planar["dz"], "tilt_deg": math.degrees(planar["tilt"]),
+            "aligned": float(bool(aligned)),
+        }
+        corr = inc - g
+        corr[2] = se2.wrap_angle(float(corr[2]))
+        if gcov is not None:
+            diag["correction_chi2"] = float(corr @ np.linalg.solve(gcov + cov, corr))
+        reason = ""
+        if not aligned:
+            reason = "alignment failed"
+        elif stats["points"] < p.min_points:
+            reason = "few points"
+        elif mode != "rgb" and stats["inlier_fraction"] < p.min_inlier_fraction:
+            reason = "low inlier fraction"
+        elif abs(planar["dz"]) > p.max_dz or math.degrees(planar["tilt"]) > p.max_tilt_deg:
+            reason = "not planar"
+        elif diag.get("correction_chi2", 0.0) > p.max_correction_chi2:
+            reason = "correction too large"
+        diag["seconds"] = time.perf_counter() - start
+        diag["cpu_seconds"] = time.process_time() - cpu_start
+        return RefineResult(inc, cov, not reason, reason, mode, diag)
+
+    def _opencv(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
+                d1: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray | None, bool]:
+        """OpenCV's 6-DoF alignment of frame t with frame t+1 pre-warped by the guess; returns
+        (camera t+1 in camera t (4x4) or None, OpenCV's success flag)."""
+        cv2, k, p = self._cv2, self.work, self.params
+        h, w = k.height, k.width
+        gcam = se2_to_camera(guess, p.mount_height)
+        src_img = gray1 if gray1 is not None else np.zeros((h, w), np.uint8)
+        warped, dwarp = reproject_frame(src_img, d1, gcam, k, p.warp_iterations, p.max_depth)
+        # Where the rendering has no depth (outside t+1's view, disocclusions) the pixels are
+        # masked out, but OpenCV still estimates the normals of their neighbours from the depth
+        # image, and zeros there bend those normals and bias the ICP term by millimetres. Frame
+        # t's depth is close to the rendering's (the two views differ by the guess's error), so
+        # it fills the holes for the normals while the mask keeps them out of the alignment.
+        seen = dwarp > 0
+        dfill = np.where(seen, dwarp, d0).astype(np.float32)
+        mask = np.where(seen, 255, 0).astype(np.uint8)
+        img0 = gray0 if gray0 is not None else np.zeros((h, w), np.uint8)
+        img1 = np.clip(np.rint(warped), 0, 255).astype(np.uint8)
+        src = cv2.OdometryFrame(image=img0, depth=np.ascontiguousarray(d0, np.float32))
+        dst = cv2.OdometryFrame(image=img1, depth=dfill, mask=mask)
+        odo = self._odo(mode)
+        try:
+            odo.prepareFrames(src, dst)
+            cv_ok, rt = odo.compute(src, dst)
+        except cv2.error:
+            return None, False
+        if rt is None or not np.all(np.isfinite(rt)):
+            return None, False
+        # OpenCV's Rt maps points of the source (frame t) into the destination (the rendering from
+        # V), so the rendering's pose in camera t is Rt^-1, and camera t+1 in camera t is Rt^-1 G.
+        return _inv(np.asarray(rt, dtype=float)) @ gcam, bool(cv_ok)
+
+    def _unusable(self, g: np.ndarray, gcov: np.ndarray | None, reason: str, mode: str,
+                  diag: dict[str, float]) -> RefineResult:
+        cov = gcov.copy() if gcov is not None else np.diag([1.0, 1.0, (math.pi / 2) ** 2])
+        return RefineResult(g.copy(), cov, False, reason, mode, diag)
+
+    # ------------------------------------------------------------------ residuals and covariance
+    def _gauss_newton(self, levels: list[_Level], inc: np.ndarray, iterations: Sequence[int]
+                      ) -> tuple[np.ndarray, bool]:
+        """Planar Gauss-Newton on the given levels, coarsest first, from `inc`; returns the
+        increment and whether the last step at the finest level was at most `max_last_step` (m
+        and rad; a larger one means divergence or oscillation)."""
+        p = self.params
+        inc = np.asarray(inc, dtype=float).copy()
+        delta = np.full(3, np.inf)
+        for lvl in reversed(range(len(iterations))):
+            for _ in range(int(iterations[lvl])):
+                t = levels[lvl].normal_equations(inc, p.mount_height, p.max_depth_diff)
+                hm = t["hessian"]
+                if t["points"] < 30 or not np.trace(hm) > 0:
+                    return inc, False
+                try:
+                    delta = -np.linalg.solve(hm + 1e-9 * np.trace(hm) * np.eye(3), t["gradient"])
+                except np.linalg.LinAlgError:
+                    return inc, False
+                inc = inc + delta
+                inc[2] = se2.wrap_angle(float(inc[2]))
+                if abs(delta[0]) + abs(delta[1]) < p.step_tolerance and abs(delta[2]) < p.step_tolerance:
+                    break
+        ok = bool(np.all(np.isfinite(inc)) and np.abs(delta[:2]).sum() <= p.max_last_step
+                  and abs(delta[2]) <= p.max_last_step)
+        return inc, ok
+
+    def _profile_hessian(self, level: _Level, inc: np.ndarray, terms: Mapping[str, Any]) -> np.ndarray:
+        """The Gauss-Newton Hessian with each axis rescaled to the curvature the robust cost
+        really has along it, measured by central differences over steps of 1-2 pixels.
+
+        J^T J counts the image gradients of sensor noise as information: in front of a blank
+        wall the noise's gradients make the sideways direction look as well determined as any,
+        and the result stays near the start, centimetres off, with a covariance of millimetres.
+        A shift of a pixel or more gives the noise a fresh, independent sample, so the cost along
+        an unobserved direction stays flat, and the measured curvature says so."""
+        p = self.params
+        hess = terms["hessian"]
+        # Steps are given at the native focal length; the same image motion at the working size.
+        steps = np.asarray(p.curvature_step, dtype=float) * (self.intrinsics.fx / self.work.fx)
+        c0 = level.robust_cost(inc, terms, p.mount_height)
+        scale = np.ones(3)
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = steps[j]
+            curv = (level.robust_cost(inc + e, terms, p.mount_height)
+                    + level.robust_cost(inc - e, terms, p.mount_height) - 2.0 * c0) / steps[j] ** 2
+            hjj = max(float(hess[j, j]), 1e-12)
+            # A flat or concave profile (an unobserved direction) keeps 1e-4 of the information.
+            scale[j] = math.sqrt(max(curv, 1e-4 * hjj) / hjj)
+        return hess * np.outer(scale, scale)
+
+    def _covariance(self, mode: str, hess: np.ndarray, points: int) -> np.ndarray:
+        scale, floor = self.params.cov_calibration[mode]
+        w, v = np.linalg.eigh(0.5 * (hess + hess.T))
+        # An unobserved direction (a blank wall for ICP, say) has a near-zero eigenvalue; capping
+        # its variance at that of a 1 m / 1 rad error keeps the matrix finite for the gate.
+        w = np.maximum(w, 1.0)
+        cov = (v / w) @ v.T
+        # Neighbouring pixels' residuals are correlated, so the information does not grow with
+        # the number of points as the Hessian's sum says: the covariance is the Hessian's per
+        # 1000 points, scaled by the calibration (which then holds across frame sizes).
+        cov = cov * (max(points, 1) / 1000.0)
+        sq = np.sqrt(np.asarray(scale, dtype=float))
+        cov = cov * np.outer(sq, sq) + np.diag(np.square(np.asarray(floor, dtype=float)))
+        return 0.5 * (cov + cov.T)
