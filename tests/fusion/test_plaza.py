@@ -10,7 +10,7 @@ import pytest
 from fusion import Backend, metrics, se2
 from fusion.datasets import (PLAZA_LOGS, calibrate_ranges, dead_reckoning, inject_nlos, load_plaza, plaza_data_dir,
                              true_ranges)
-from fusion.plaza import other_log, plaza_config, run_estimator, run_gtsam_reference
+from fusion.plaza import RANGE_GATE, other_log, plaza_config, run_estimator, run_gtsam_reference
 
 if not all((plaza_data_dir() / f"{name}_.mat").is_file() for name in PLAZA_LOGS):
     pytest.skip("this gtsam wheel ships no Plaza data", allow_module_level=True)
@@ -20,6 +20,12 @@ SLICE = 600  # DR rows: 60 s of Plaza2, 120 s of Plaza1
 # Plaza1 has no range for 97 s from t = 947 s (DR row 4735). After it the pose is known to about
 # 3 m, and the first NLOS range can pass any gate that keeps the clean ones.
 PLAZA1_BEFORE_GAP = 4700
+
+
+def false_alarms_allowed(clean: int) -> float:
+    """Clean ranges the gate may refuse: three times its nominal rate, 1 - RANGE_GATE (on the
+    whole of Plaza1 it refuses 1 of 3529)."""
+    return 3.0 * (1.0 - RANGE_GATE) * clean
 
 
 @pytest.fixture(scope="module")
@@ -83,12 +89,12 @@ def test_dead_reckoning_figures(logs):
 
 # -- every backend ------------------------------------------------------------------------------------
 def check_log(logs, calibrations, name: str, backend: str, steps: int | None) -> None:
-    """With ranges: no exception, no clean range refused, ATE within 1.5x of the reference.
-    Odometry alone: the dead-reckoned path."""
+    """With ranges: no exception, clean ranges refused no more often than the gate's false-alarm
+    rate allows, ATE within 1.5x of the reference. Odometry alone: the dead-reckoned path."""
     log = logs[name]
     n = len(log.dr) if steps is None else steps
     run = run_estimator(log, plaza_config(backend), calibrations[name], steps=n)
-    assert not np.any(~run.accepted)
+    assert np.sum(~run.accepted) <= false_alarms_allowed(len(run.accepted))
     assert run.ate(log) <= 1.5 * reference_ate(logs, calibrations, name, n)
     odo = run_estimator(log, plaza_config(backend), None, steps=n)
     np.testing.assert_allclose(odo.poses, dead_reckoning(log)[: n + 1], atol=1e-6)
@@ -109,15 +115,16 @@ def test_every_backend_on_the_whole_log(logs, calibrations, name, backend):
 
 # -- NLOS outliers -------------------------------------------------------------------------------------
 def check_nlos(logs, calibrations, name: str, backend: str, steps: int, seed: int) -> None:
-    """5 % of the ranges made 3-15 m too long: at least 90 % of them refused, no clean range
-    refused, and the ATE within 10 % of the clean run's."""
+    """5 % of the ranges made 3-15 m too long: at least 90 % of them refused (those that pass are
+    a few metres long while the pose is known to about a metre), clean ones refused no more often
+    than the gate's false-alarm rate allows, and the ATE within 10 % of the clean run's."""
     log = logs[name]
     rows, mask = inject_nlos(log.ranges, np.random.default_rng(seed), 0.05)
     run = run_estimator(log, plaza_config(backend), calibrations[name], rows, steps)
     used = mask[: len(run.accepted)]
     assert used.sum() >= 10
     assert np.sum(~run.accepted & used) >= 0.9 * used.sum()
-    assert not np.any(~run.accepted & ~used)
+    assert np.sum(~run.accepted & ~used) <= false_alarms_allowed(int(np.sum(~used)))
     clean = run_estimator(log, plaza_config(backend), calibrations[name], steps=steps)
     assert run.ate(log) <= 1.1 * clean.ate(log)
 
