@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Mapping
@@ -78,6 +79,11 @@ class EstimatorConfig:
     smoother_iterations: int = 0  # extra relinearisation steps of the gtsam smoothers per query
     relinearize_threshold: float = 0.1  # tangent-space delta above which gtsam relinearises a variable
     relinearize_skip: int = 10  # gtsam checks for relinearisation every this many updates
+    # gtsam's wildfire threshold: a query back-substitutes into a variable only when the change
+    # above it exceeds this (tangent units, m or rad). The newest pose is always exact; older ones
+    # may lag by up to this much. gtsam's 0.001 makes each query redo most of the history once
+    # the gyro bias couples it (about 0.25 ms at 300 s of 1 s steps).
+    wildfire_threshold: float = 0.01
     node_tolerance: float = 1e-6  # s: stamps closer than this are the same node
 
     def __post_init__(self) -> None:
@@ -86,7 +92,7 @@ class EstimatorConfig:
         positive = ["relinearize_threshold", "history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
                     "gyro_bias_sigma", "gyro_bias_segment", "node_tolerance", "wheel_sigma_floor"]
         non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
-                        "wheel_lateral_sigma"]
+                        "wheel_lateral_sigma", "wildfire_threshold"]
         for name in positive + non_negative:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v):
@@ -121,7 +127,7 @@ class EstimatorConfig:
         """Index of the gyro-bias segment that stamp `t` lies in (0 for a constant bias)."""
         if self.gyro_bias_walk == 0.0:
             return 0
-        return int(np.floor((t - t_reset) / self.gyro_bias_segment))
+        return math.floor((t - t_reset) / self.gyro_bias_segment)
 
     def wheel_covariance(self, distance: float, dyaw: float) -> np.ndarray:
         """Default 2x2 covariance over (arc length, heading change) of a wheel reading: slip

@@ -423,8 +423,9 @@ class Estimator:
             return keep, cover.z
         return keep, se2.exp((t - t_prev) / (cover.t1 - cover.t0) * se2.log(cover.z))
 
-    def _process_node(self, i: int) -> NodeGroup:
-        """Apply node i (interval from node i-1), given the state after node i-1."""
+    def _process_node(self, i: int) -> NodeGroup | None:
+        """Apply node i (interval from node i-1), given the state after node i-1; returns what
+        the node contributes to the factor graph (None without one)."""
         c = self.config
         t_prev, t = self._nodes[i - 1], self._nodes[i]
         keep, motion = self._motion(t_prev, t)
@@ -446,11 +447,13 @@ class Estimator:
         for ev in evs:
             self._apply(ev)
         self._snap[t] = self._ekf.snapshot()
-        return self._group(t, t_prev, motion, evs)
+        if self._graph is None:
+            return None
+        return self._group(t, t_prev, motion, evs, seg, seg_prev)
 
     def _process_new_last(self) -> None:
         group = self._process_node(len(self._nodes) - 1)
-        if self._graph is not None:
+        if group is not None:
             self._graph.replace_from(group.t, [group])
 
     def _apply_late_at_last(self, ev) -> None:
@@ -473,19 +476,22 @@ class Estimator:
             for ev in evs:
                 self._apply(ev)
             self._snap[t] = self._ekf.snapshot()
-            groups.append(self._group(t, None, None, evs))
+            if self._graph is not None:
+                groups.append(self._group(t, None, None, evs, self.config.bias_segment(t, self._t0), None))
             i = 1
         else:
             self._ekf.restore(self._snap[self._nodes[i - 1]])
         for j in range(i, len(self._nodes)):
-            groups.append(self._process_node(j))
+            group = self._process_node(j)
+            if group is not None:
+                groups.append(group)
         if self._graph is not None and groups:
             self._graph.replace_from(groups[0].t, groups)
 
-    def _group(self, t: float, t_prev: float | None, motion: np.ndarray | None, evs) -> NodeGroup:
+    def _group(self, t: float, t_prev: float | None, motion: np.ndarray | None, evs, segment: int,
+               prev_segment: int | None) -> NodeGroup:
         """What node t contributes to a factor graph: its interval, the filter's estimate after it
         (initial values) and the accepted measurements."""
-        c = self.config
         gyro = None
         if t_prev is not None:
             inn = self._gyro_result.get(t)
@@ -494,8 +500,7 @@ class Estimator:
         x = self._ekf.kf.x
         return NodeGroup(t=t, t_prev=t_prev, pose=x[0:3].copy(), bias=float(x[3]),
                          motion=np.zeros(3) if motion is None else np.asarray(motion, dtype=float),
-                         segment=c.bias_segment(t, self._t0),
-                         prev_segment=None if t_prev is None else c.bias_segment(t_prev, self._t0),
+                         segment=segment, prev_segment=prev_segment,
                          gyro=gyro, events=[e for e in evs if e.accepted])
 
     def _maybe_prune(self) -> None:

@@ -46,9 +46,9 @@ def _b(segment: int) -> int:
 
 
 def _frame(yaw: float) -> np.ndarray:
-    a = np.eye(3)
-    a[0:2, 0:2] = se2.rot2(yaw)
-    return a
+    """diag(R(yaw), 1)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 _GYRO_J0 = np.array([[0.0, 0.0, -1.0]])
@@ -83,6 +83,7 @@ class GraphBackend:
     def __init__(self, config: EstimatorConfig) -> None:
         self.config = config
         self.fixed_lag = config.backend == Backend.FIXED_LAG
+        self._walk_noises: dict[int, gtsam.noiseModel.Base] = {}
 
     def _new_smoother(self):
         params = gtsam.ISAM2Params()
@@ -92,6 +93,7 @@ class GraphBackend:
         # Replays and marginalisation remove factors all the time: reuse their slots, or the
         # smoother's factor list, and the cost of every update, grows with the run's length.
         params.findUnusedFactorSlots = True
+        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.config.wildfire_threshold))
         if self.fixed_lag:
             return gtsam.IncrementalFixedLagSmoother(self.config.smoother_lag, params)
         return gtsam.ISAM2(params)
@@ -148,12 +150,19 @@ class GraphBackend:
             out.append(gtsam.BetweenFactorPose2(_x(k0), _x(k1), gtsam.Pose2(*g.motion),
                                                 gtsam.noiseModel.Diagonal.Variances(q)))
         if g.segment != g.prev_segment:
-            var = c.gyro_bias_walk ** 2 * c.gyro_bias_segment * (g.segment - g.prev_segment)
             out.append(gtsam.BetweenFactorVector(_b(g.prev_segment), _b(g.segment), np.zeros(1),
-                                                 gtsam.noiseModel.Diagonal.Variances(np.array([var]))))
+                                                 self._walk_noise(g.segment - g.prev_segment)))
         if g.gyro is not None:
             out.append(self._gyro_factor(_x(k0), _x(k1), _b(g.segment), g.gyro, float(g.pose[2]), g.bias))
         return out
+
+    def _walk_noise(self, segments: int) -> gtsam.noiseModel.Base:
+        """Noise of the bias random walk across `segments` segments (cached: nearly always 1)."""
+        noise = self._walk_noises.get(segments)
+        if noise is None:
+            var = self.config.gyro_bias_walk ** 2 * self.config.gyro_bias_segment * segments
+            noise = self._walk_noises[segments] = gtsam.noiseModel.Diagonal.Variances(np.array([var]))
+        return noise
 
     @staticmethod
     def _gyro_factor(x0: int, x1: int, b: int, gyro: GyroInterval, yaw1: float, bias: float) -> gtsam.NonlinearFactor:

@@ -108,7 +108,7 @@ def run_estimator(log: RangeLog, config: EstimatorConfig, calibration: RangeCali
 def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: EstimatorConfig | None = None,
                         ranges: np.ndarray | None = None, steps: int | None = None) -> PlazaRun:
     """Plain gtsam iSAM2 on the same measurements and noise (see the module docstring); its
-    relinearisation settings and factorisation are those of the estimator's graph backends."""
+    relinearisation, wildfire and factorisation settings are those of the estimator's graph backends."""
     import gtsam
 
     config = config if config is not None else EstimatorConfig(backend="isam2")
@@ -123,6 +123,7 @@ def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: Es
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(config.relinearize_threshold)
     params.relinearizeSkip = config.relinearize_skip
+    params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(config.wildfire_threshold))
     params.setFactorization("QR")
     isam = gtsam.ISAM2(params)
     X = lambda k: gtsam.symbol("x", k)  # noqa: E731

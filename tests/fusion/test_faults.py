@@ -174,6 +174,7 @@ EXTREME = [
     {"history_window": 0.5},
     {"node_tolerance": 0.3},
     {"relinearize_threshold": 1e-6, "relinearize_skip": 1, "smoother_iterations": 3},
+    {"wildfire_threshold": 0.0},
 ]
 
 
@@ -219,6 +220,7 @@ def test_every_accepted_config_runs(backend, settings):
     ({"gyro_bias_segment": float("inf")}, "gyro_bias_segment"),
     ({"motion_sigma_xy": 0.0}, "motion_sigma_xy"),
     ({"relinearize_skip": 0}, "relinearize_skip"),
+    ({"wildfire_threshold": -0.01}, "wildfire_threshold"),
 ], ids=lambda v: str(v) if isinstance(v, str) else next(iter(v)))
 def test_configs_the_engine_cannot_run_are_refused(bad, match):
     with pytest.raises(ValueError, match=match):
