@@ -594,9 +594,9 @@ class RGBDFrame:
 # 2 sigma on each axis. Errors are heavier-tailed than a Gaussian (turns in front of blank walls),
 # so the mean NEES of such a covariance stays above 3.
 DEFAULT_COV_CALIBRATION: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
-    "rgbd": ((20.4, 20.2, 9.7), (0.0, 0.0, 0.0)),
-    "rgb": ((182.0, 17.7, 15.5), (0.0, 0.0, 0.0)),
-    "depth": ((32.3, 37.9, 10.7), (0.0, 0.0, 0.0)),
+    "rgbd": ((20.1, 12.5, 9.0), (0.0, 0.0, 0.0)),
+    "rgb": ((281.8, 28.3, 22.9), (0.0, 0.0, 0.0)),
+    "depth": ((35.7, 45.9, 11.2), (0.0, 0.0, 0.0)),
 }
 
 
@@ -606,7 +606,9 @@ class RefineParams:
 
     Alignment: `size` (width, height) to run at (None: the native size; smaller is faster);
     `iterations` per pyramid level (finest first; the number of levels is its length);
-    `min_gradient` per level (grey levels of Sobel / 8: the textured-pixel threshold);
+    `min_gradient` per level (grey levels of Sobel / 8: the textured-pixel threshold; lower on
+    the coarse levels, where pyrDown has averaged the sensor noise away, so that the faint
+    large-scale texture of plain walls can guide the first steps);
     `min_depth` / `max_depth` (depths outside are ignored; OpenCV divides depths above 10 by 5000,
     so `max_depth` may not exceed 10); `max_depth_diff` (points whose depths disagree by more
     after the alignment are outliers); `max_translation` / `max_rotation_deg` (OpenCV reports
@@ -635,7 +637,7 @@ class RefineParams:
 
     size: tuple[int, int] | None = None
     iterations: tuple[int, ...] = (20, 10, 5)
-    min_gradient: tuple[float, ...] = (10.0, 10.0, 10.0)
+    min_gradient: tuple[float, ...] = (10.0, 5.0, 3.0)
     min_depth: float = 0.1
     max_depth: float = 10.0
     max_depth_diff: float = 0.15
