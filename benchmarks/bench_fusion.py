@@ -17,8 +17,10 @@ import time
 
 import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import B, X
 
 from fusion import Estimator, EstimatorConfig, se2, wheel_increment
+from fusion.graph import isam2_params
 
 
 def plain_ekf_cycle(n: int) -> list[float]:
@@ -98,14 +100,7 @@ def plain_isam2_steps(steps: int, imu_per_step: int) -> list[float]:
     """Seconds per step of plain gtsam iSAM2 with the factors the isam2 backend builds for the
     facade_calls stream, the same settings, and the same query (newest pose and marginal)."""
     c = EstimatorConfig(backend="isam2")
-    params = gtsam.ISAM2Params()
-    params.setRelinearizeThreshold(c.relinearize_threshold)
-    params.relinearizeSkip = c.relinearize_skip
-    params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(c.wildfire_threshold))
-    params.setFactorization("QR")
-    params.findUnusedFactorSlots = True
-    isam = gtsam.ISAM2(params)
-    X, B = (lambda k: gtsam.symbol("x", k)), (lambda k: gtsam.symbol("b", k))
+    isam = gtsam.ISAM2(isam2_params(c))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     prior = np.square(c.prior_sigma)
     graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), gtsam.noiseModel.Diagonal.Variances(prior)))

@@ -34,7 +34,7 @@ from . import se2
 from .config import Backend, EstimatorConfig
 from .measurements import Absolute, GyroInterval, Kind, NodeGroup, Relative
 
-__all__ = ["GraphBackend"]
+__all__ = ["GraphBackend", "isam2_params"]
 
 
 def _x(k: int) -> int:
@@ -67,6 +67,20 @@ def _range_error(anchor: np.ndarray, d: float, this: gtsam.CustomFactor, values:
     return np.array([r - d])
 
 
+def isam2_params(config: EstimatorConfig) -> gtsam.ISAM2Params:
+    """The smoothers' settings: relinearisation and wildfire thresholds from `config`, QR
+    factorisation (see the module docstring), and reused factor slots."""
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(config.relinearize_threshold)
+    params.relinearizeSkip = config.relinearize_skip
+    params.setFactorization("QR")
+    # Replays and marginalisation remove factors all the time: reuse their slots, or the
+    # smoother's factor list, and the cost of every update, grows with the run's length.
+    params.findUnusedFactorSlots = True
+    params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(config.wildfire_threshold))
+    return params
+
+
 @dataclass
 class _Node:
     """A node the backend tracks: its pose variable's index, its bias segment, and the indices
@@ -86,14 +100,7 @@ class GraphBackend:
         self._walk_noises: dict[int, gtsam.noiseModel.Base] = {}
 
     def _new_smoother(self):
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.config.relinearize_threshold)
-        params.relinearizeSkip = self.config.relinearize_skip
-        params.setFactorization("QR")
-        # Replays and marginalisation remove factors all the time: reuse their slots, or the
-        # smoother's factor list, and the cost of every update, grows with the run's length.
-        params.findUnusedFactorSlots = True
-        params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(self.config.wildfire_threshold))
+        params = isam2_params(self.config)
         if self.fixed_lag:
             return gtsam.IncrementalFixedLagSmoother(self.config.smoother_lag, params)
         return gtsam.ISAM2(params)

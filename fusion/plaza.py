@@ -27,6 +27,7 @@ from .config import EstimatorConfig
 from .datasets import (PLAZA_LOGS, RangeCalibration, RangeLog, calibrate_ranges, dead_reckoning, inject_nlos,
                        load_plaza)
 from .estimator import Estimator
+from .graph import isam2_params
 from .measurements import wheel_increment
 
 __all__ = ["RANGE_GATE", "START_SIGMA", "PlazaRun", "other_log", "plaza_config", "run_estimator", "run_gtsam_reference"]
@@ -110,6 +111,7 @@ def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: Es
     """Plain gtsam iSAM2 on the same measurements and noise (see the module docstring); its
     relinearisation, wildfire and factorisation settings are those of the estimator's graph backends."""
     import gtsam
+    from gtsam.symbol_shorthand import L, X
 
     config = config if config is not None else EstimatorConfig(backend="isam2")
     n = len(log.dr) if steps is None else min(steps, len(log.dr))
@@ -120,14 +122,7 @@ def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: Es
     nearest = np.clip(np.searchsorted(stamps, rows[:, 0]), 1, len(stamps) - 1)
     nearest -= (rows[:, 0] - stamps[nearest - 1]) < (stamps[nearest] - rows[:, 0])
     nearest = np.maximum(nearest, 1)  # a range before the first DR row joins the first DR pose
-    params = gtsam.ISAM2Params()
-    params.setRelinearizeThreshold(config.relinearize_threshold)
-    params.relinearizeSkip = config.relinearize_skip
-    params.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(config.wildfire_threshold))
-    params.setFactorization("QR")
-    isam = gtsam.ISAM2(params)
-    X = lambda k: gtsam.symbol("x", k)  # noqa: E731
-    L = lambda b: gtsam.symbol("l", b)  # noqa: E731
+    isam = gtsam.ISAM2(isam2_params(config))
     range_noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER_K),
                                                  gtsam.noiseModel.Isotropic.Sigma(1, sigma))
     _, start = log.start
