@@ -85,6 +85,7 @@ class Estimator:
         self._gyro = GyroBuffer()
         self._gyro_result: dict[float, Innovation] = {}  # node stamp -> gyro update of its interval
         self._gyro_interval: dict[float, GyroInterval] = {}  # node stamp -> its interval's gyro
+        self._prior_cover: dict[float, Relative | None] = {}  # node stamp -> what its motion prior followed
         self._seq = 0
         self._newest = t
         self._archived: dict[str, SourceCounts] = defaultdict(SourceCounts)  # decisions of pruned nodes
@@ -351,7 +352,7 @@ class Estimator:
         if ev.t0 == last and new1 and ev.t1 == self._nodes[-1]:
             self._process_new_last()  # the common case: the next step of odometry
         elif (ev.t1 == last and not new0 and self._ekf.clone_index(ev.t0) is not None
-              and self._is_last_in_order(ev)):
+              and self._is_last_in_order(ev) and self._prior_cover.get(last) is not None):
             self._apply_late_at_last(ev)  # another source for the newest interval
         else:
             self._replay_from(self._nodes.index(ev.t0) + (0 if new0 else 1))
@@ -402,50 +403,65 @@ class Estimator:
         if inn is not None:
             self._last_nis[ev.source] = inn.nis
 
-    def _motion(self, t_prev: float, t: float) -> tuple[set[float], np.ndarray | None]:
-        """The clones still needed after t_prev, and the motion prior's mean over (t_prev, t].
+    def _motion(self, t_prev: float, t: float, refused: tuple = ()) -> tuple[set[float], Relative | None, np.ndarray | None]:
+        """The clones still needed after t_prev, the increment the motion prior follows over
+        (t_prev, t], and the prior's mean.
 
-        The mean is the increment of the first (in canonical order) odometry, wheel or action
-        measurement whose interval covers (t_prev, t], at constant twist: exp(f log(z)) with f the
-        covered fraction; None (no motion) when nothing covers it. An interval measured by one
-        source then ends exactly where that source says, instead of being pulled towards zero.
+        The increment is the first (in canonical order) odometry, wheel or action measurement
+        whose interval covers (t_prev, t], other than those in `refused`; the mean is its motion at
+        constant twist, exp(f log(z)) with f the covered fraction, or None (no motion) when
+        nothing covers the interval. An interval measured by one source then ends exactly where
+        that source says, instead of being pulled towards zero.
         """
         keep = set()
         cover = None
         for r in self._rel[bisect_right(self._rel_t1, t_prev):]:
             if r.t0 < t_prev:
                 keep.add(r.t0)
-            if r.t0 <= t_prev and r.kind in MOTION_KINDS and (cover is None or self._order(r) < self._order(cover)):
+            if (r.t0 <= t_prev and r.kind in MOTION_KINDS and not any(r is x for x in refused)
+                    and (cover is None or self._order(r) < self._order(cover))):
                 cover = r
         if cover is None:
-            return keep, None
+            return keep, None, None
         if cover.t0 == t_prev and cover.t1 == t:
-            return keep, cover.z
-        return keep, se2.exp((t - t_prev) / (cover.t1 - cover.t0) * se2.log(cover.z))
+            return keep, cover, cover.z
+        return keep, cover, se2.exp((t - t_prev) / (cover.t1 - cover.t0) * se2.log(cover.z))
 
     def _process_node(self, i: int) -> NodeGroup | None:
         """Apply node i (interval from node i-1), given the state after node i-1; returns what
-        the node contributes to the factor graph (None without one)."""
+        the node contributes to the factor graph (None without one).
+
+        When the gate refuses the increment that the motion prior followed (one that ends here;
+        one that spans later nodes is decided there), the node is predicted again without it, so
+        that a refused measurement never moves the estimate."""
         c = self.config
         t_prev, t = self._nodes[i - 1], self._nodes[i]
-        keep, motion = self._motion(t_prev, t)
         seg_prev, seg = c.bias_segment(t_prev, self._t0), c.bias_segment(t, self._t0)
         bias_var = c.gyro_bias_walk ** 2 * c.gyro_bias_segment * (seg - seg_prev)
-        self._ekf.begin_interval(t_prev, t, keep, motion, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2, bias_var)
         gyro = self._gyro.integrate(t_prev, t, c.node_tolerance)
-        self._gyro_result.pop(t, None)
-        if gyro is not None:
-            z, dt = gyro
-            interval = GyroInterval(z, dt, c.gyro_noise_density ** 2 * dt)
-            inn = self._ekf.update_gyro(t_prev, z, dt, interval.var, self._threshold(IMU_SOURCE, 1))
-            self._gyro_result[t] = inn
-            self._gyro_interval[t] = interval
-            self._last_nis[IMU_SOURCE] = inn.nis
         evs = self._at_node.get(t, ())
         if len(evs) > 1:
             evs.sort(key=self._order)
-        for ev in evs:
-            self._apply(ev)
+        refused: tuple = ()
+        while True:
+            keep, cover, motion = self._motion(t_prev, t, refused)
+            self._ekf.begin_interval(t_prev, t, keep, motion, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2,
+                                     bias_var)
+            self._gyro_result.pop(t, None)
+            if gyro is not None:
+                z, dt = gyro
+                interval = GyroInterval(z, dt, c.gyro_noise_density ** 2 * dt)
+                inn = self._ekf.update_gyro(t_prev, z, dt, interval.var, self._threshold(IMU_SOURCE, 1))
+                self._gyro_result[t] = inn
+                self._gyro_interval[t] = interval
+                self._last_nis[IMU_SOURCE] = inn.nis
+            for ev in evs:
+                self._apply(ev)
+            if cover is None or cover.t1 != t or cover.accepted:
+                break
+            refused += (cover,)
+            self._ekf.restore(self._snap[t_prev])
+        self._prior_cover[t] = cover
         self._snap[t] = self._ekf.snapshot()
         if self._graph is None:
             return None
@@ -519,6 +535,7 @@ class Estimator:
             if t != base:
                 self._snap.pop(t, None)
                 self._gyro_interval.pop(t, None)
+                self._prior_cover.pop(t, None)
             inn = self._gyro_result.pop(t, None)
             if inn is not None:
                 self._archived[IMU_SOURCE].count(inn.accepted)

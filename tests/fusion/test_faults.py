@@ -104,6 +104,21 @@ def test_an_interval_covered_by_odometry_comes_out_as_that_odometry(backend):
     np.testing.assert_allclose(est.state().pose, pose, atol=1e-6)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_refused_increment_does_not_move_the_estimate(backend):
+    """The motion prior follows the interval's odometry, but not one the gate refuses: wheels
+    reporting a 1 rad turn while a bias-free gyro reads none are refused, and over that second the
+    robot stays where the first wheel reading left it, (0.25, 0), heading 0."""
+    est = Estimator(EstimatorConfig(backend=backend, gyro_bias_sigma=1e-4))
+    est.reset()
+    for k in range(2):
+        for i in range(1, 101):
+            est.add_imu(k + i * 0.01, 0.0)
+    assert est.add_wheel(0.0, 1.0, 0.25, 0.0)
+    assert not est.add_wheel(1.0, 2.0, 0.25, 1.0)
+    np.testing.assert_allclose(est.state().pose, [0.25, 0.0, 0.0], atol=1e-6)
+
+
 # -- 4: what the smoothers' cost grew with ---------------------------------------------------------------
 @pytest.mark.parametrize("backend", ["isam2", "fixed_lag"])
 def test_smoother_holds_one_bias_per_segment_and_reuses_factor_slots(backend):
