@@ -1,6 +1,7 @@
-"""End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF
-(`fused`), and with the raw VOT (`vo`), against the same episode with oracle localization, all
-in the same run.
+"""End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF,
+with each VOT increment refined by dense RGB-D alignment (`fused+refine`, the default) and without
+(`fused`), and with the raw VOT (`vo`), against the same episode with oracle localization, all in
+the same run.
 
 Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
 
@@ -27,11 +28,14 @@ sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 from sims.world.config import SimConfig
 from sims.world.env import PointNavEnv
 from sims.nav.episodes import episode_list
-from sims.localization import LocalizationMode
-from sims.nav.policy import PolicyConfig
 from sims.experiments.runner import run_episode
+from sims.localization import LocalizationMode, LocalizerSpec
+from sims.nav.policy import PolicyConfig
 
-MODES = (LocalizationMode.ORACLE, LocalizationMode.FUSED, LocalizationMode.VO)
+MODES = {"oracle": LocalizerSpec(LocalizationMode.ORACLE),
+         "fused+refine": LocalizerSpec(LocalizationMode.FUSED),
+         "fused": LocalizerSpec(LocalizationMode.FUSED, refine=False),
+         "vo": LocalizerSpec(LocalizationMode.VO)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,27 +56,27 @@ def main(argv: list[str] | None = None) -> int:
     env = PointNavEnv(SimConfig())
     episode = episode_list("val", 1, seed=0)[0]
     never_stop = PolicyConfig(stop_distance=1e-6)
-    times: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
-    ratios: dict[LocalizationMode, list[float]] = {m: [] for m in MODES}
+    times: dict[str, list[float]] = {m: [] for m in MODES}
+    ratios: dict[str, list[float]] = {m: [] for m in MODES}
     for _ in range(args.repeats):
-        this: dict[LocalizationMode, float] = {}
-        for mode in MODES:
+        this: dict[str, float] = {}
+        for name, spec in MODES.items():
             t0 = time.perf_counter()
-            result = run_episode(env, episode, mode, max_steps=args.steps, policy_config=never_stop)
-            this[mode] = time.perf_counter() - t0
+            result = run_episode(env, episode, spec, max_steps=args.steps, policy_config=never_stop)
+            this[name] = time.perf_counter() - t0
             steps = len(result.true_path) - 1
             if steps != args.steps:
-                raise RuntimeError(f"{mode.value} ran {steps} steps, not {args.steps}")
-        for mode in MODES:
-            times[mode].append(this[mode])
-            ratios[mode].append(this[mode] / this[LocalizationMode.ORACLE])
+                raise RuntimeError(f"{name} ran {steps} steps, not {args.steps}")
+        for name in MODES:
+            times[name].append(this[name])
+            ratios[name].append(this[name] / this["oracle"])
     env.close()
     print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
           f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
-    print(f"{'mode':10s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
-    for mode in MODES:
-        t = statistics.median(times[mode])
-        print(f"{mode.value:10s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[mode]):9.2f}")
+    print(f"{'mode':13s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
+    for name in MODES:
+        t = statistics.median(times[name])
+        print(f"{name:13s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
     return 0
 
 

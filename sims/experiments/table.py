@@ -42,15 +42,18 @@ COLUMNS = tuple(c for c in ALL_COLUMNS if c[0] != "collisions")
 @dataclass(frozen=True)
 class ExperimentRow:
     """One row: `mode` with `drop` (modalities localization never gets) and, for VO and FUSED,
-    the VOT checkpoint named `model` ("inv" or "noinv"; "" for the other modes)."""
+    the VOT checkpoint named `model` ("inv" or "noinv"; "" for the other modes); `refine`: FUSED
+    with the dense RGB-D refinement of each VOT increment ("fused+refine"; plain "fused" rows
+    are the paper's)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
     model: str = ""
+    refine: bool = False
 
     @property
     def name(self) -> str:
-        parts = [self.mode.value]
+        parts = [self.mode.value + ("+refine" if self.refine else "")]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -62,7 +65,8 @@ VISION_DROPS = (frozenset(), frozenset({Modality.RGB}), frozenset({Modality.DEPT
 
 
 def default_rows(models: tuple[str, ...] = ("inv", "noinv")) -> list[ExperimentRow]:
-    """oracle, blind, wheel_imu, then vo and fused x {nothing, RGB, depth dropped} per model.
+    """oracle, blind, wheel_imu, then vo, fused and fused+refine x {nothing, RGB, depth dropped}
+    per model.
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
     the two give identical estimates)."""
@@ -71,6 +75,7 @@ def default_rows(models: tuple[str, ...] = ("inv", "noinv")) -> list[ExperimentR
     for model in models:
         for mode in (LocalizationMode.VO, LocalizationMode.FUSED):
             rows.extend(ExperimentRow(mode, drop, model) for drop in VISION_DROPS)
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, model, refine=True) for drop in VISION_DROPS)
     return rows
 
 
@@ -180,7 +185,10 @@ def format_markdown(summaries: list[dict], settings: dict) -> str:
              f"at most {settings['max_steps']} steps, fusion backend {settings['backend']}; "
              f"`inv`: the shipped VOT trained with modality invariance, `noinv`: the same model trained "
              f"on RGB+depth only; `- rgb` / `- depth`: the modality localization never gets "
-             f"(the policy's depth map keeps it). fused with all vision gone is wheel_imu.", "",
+             f"(the policy's depth map keeps it). fused with all vision gone is wheel_imu."
+             + (" `fused+refine`: each VOT increment refined by dense RGB-D alignment (from the VOT's "
+                "translation and the gyro's yaw) when the alignment's failure check passes."
+                if any(s["row"].startswith("fused+refine") for s in summaries) else ""), "",
              head, "|---|---:|" + "---:|" * len(COLUMNS)]
     for s in summaries:
         cells = " | ".join(f"{s[k]:.3f}" if k in ("success", "spl", "soft_spl") else f"{s[k]:.2f}" for k, _ in COLUMNS)
@@ -300,7 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     for ep in episodes:
         for row in rows:
             if (row.name, ep.episode_id) not in done and not args.no_run:
-                spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None)
+                spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
+                                     refine=row.refine)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:
@@ -322,6 +331,8 @@ def main(argv: list[str] | None = None) -> int:
                 record(row_name, summary)
     bar.close()
     ids = [ep.episode_id for ep in episodes]
+    if args.no_run and not args.rows:  # the log's table: default rows it never ran are left out
+        rows = [r for r in rows if any((r.name, e) in done for e in ids)]
     summaries = row_summaries(rows, done, ids)
     table = format_markdown(summaries, settings)
     report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(), "stale": stale,

@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
+from sims.localization.refined import StepRefiner
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
 from sims.world.types import Action
@@ -31,11 +32,14 @@ FUSION_BACKENDS = ("ekf", "isam2", "fixed_lag")
 @dataclass(frozen=True)
 class LocalizerSpec:
     """Which localizer an episode runs: the `mode`, the fusion `backend` of WHEEL_IMU and FUSED,
-    and the VOT `checkpoint` of VO and FUSED (None: the shipped one)."""
+    the VOT `checkpoint` of VO and FUSED (None: the shipped one), and whether FUSED `refine`s each
+    VOT increment by dense RGB-D alignment (`sims.localization.refined`; False: the paper's VOT
+    rows)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
     checkpoint: str | None = None
+    refine: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -48,6 +52,11 @@ class LocalizerSpec:
     @property
     def uses_vo(self) -> bool:
         return self.mode in VO_MODES
+
+    @property
+    def refines(self) -> bool:
+        """Whether this localizer runs the geometric refinement (FUSED with `refine`)."""
+        return self.refine and self.mode is LocalizationMode.FUSED
 
 
 _FRONT_ENDS: dict[str | None, Any] = {}
@@ -64,10 +73,11 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
-                   estimator_config: EstimatorConfig | None = None, front_end: Any | None = None) -> Localizer:
+                   estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
+                   refiner: StepRefiner | None = None) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
-    None loads the shipped VOT) by VO and FUSED."""
+    None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -78,7 +88,7 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
         return WheelImuLocalizer(estimator_config)
     if mode is LocalizationMode.VO:
         return VoLocalizer(front_end=front_end)
-    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end)
+    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -86,4 +96,5 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     pose, the fusing modes get an estimator configured for its sensors."""
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, spec.backend),
-                          front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None)
+                          front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
+                          refiner=StepRefiner(env.camera) if spec.refines else None)

@@ -21,6 +21,7 @@ import numpy as np
 
 from fusion import EstimatorConfig, se2
 from sims.localization.base import IntegratingLocalizer
+from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw
 from sims.localization.wheel_imu import WheelImuLocalizer
 from sims.world.types import Observation, StepResult
 
@@ -115,13 +116,19 @@ class VoLocalizer(IntegratingLocalizer):
 
 
 class FusedLocalizer(WheelImuLocalizer):
-    """VOT increments + wheel encoders + gyro in `fusion.Estimator` (backend from the config)."""
+    """VOT increments + wheel encoders + gyro in `fusion.Estimator` (backend from the config).
+
+    With a `refiner` (`sims.localization.refined.StepRefiner`), each step's VOT increment is the
+    start of a dense RGB-D alignment of the same frame pair (from the VOT's translation and the
+    bias-corrected gyro yaw); the aligned increment and its covariance are fused in its place when
+    the alignment's own failure check passes, the VOT's otherwise."""
 
     name = "fused"
 
     def __init__(self, checkpoint: str | Path | None = None, estimator_config: EstimatorConfig | None = None,
                  front_end: VoFrontEnd | None = None,
-                 vo_inflation: tuple[float, float, float] | None = None) -> None:
+                 vo_inflation: tuple[float, float, float] | None = None,
+                 refiner: StepRefiner | None = None) -> None:
         """`vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
         a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
         it); None fuses the covariance as the VOT gives it."""
@@ -131,14 +138,38 @@ class FusedLocalizer(WheelImuLocalizer):
         self._vo_scale = np.sqrt(inflation)
         super().__init__(estimator_config)
         self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)  # loads the VOT
+        self.refiner = refiner
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self.last_refined: RefinedStep | None = None
+        self._refine_counts = [0, 0]
 
     def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
         super().reset(goal_xy, start_pose, t)
         self._last = None
+        self.last_refined = None
+        self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
 
     def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
         return self._last
+
+    def health(self) -> dict[str, dict]:
+        out = super().health()
+        if self.refiner is not None:
+            out["refine"] = {"accepted": self._refine_counts[0], "rejected": self._refine_counts[1], "late": 0}
+        return out
+
+    def _refine(self, step: StepResult, prev_obs: Observation, vo: tuple[np.ndarray, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The aligned increment and covariance of this step, or None when the alignment is not
+        possible or its failure check fires."""
+        self.last_refined = None
+        if self.refiner is None or not self.front_end.last_modalities:
+            return None
+        gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
+        r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw)
+        self.last_refined = r
+        self._refine_counts[0 if r.ok else 1] += 1
+        return (r.increment, r.cov) if r.ok else None
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
         # Gyro first, then VO, then the wheels: the estimator orders them the same way at a
@@ -147,6 +178,10 @@ class FusedLocalizer(WheelImuLocalizer):
         vo = self.front_end.predict(step, prev_obs, action_only=False)
         self._last = vo
         if vo is not None and step.t1 > step.t0 and all(math.isfinite(v) for v in vo[0]):
-            cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
-            self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
+            refined = self._refine(step, prev_obs, vo)
+            if refined is not None:
+                self._est.add_odometry(float(step.t0), float(step.t1), refined[0], refined[1], source="vo")
+            else:
+                cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
+                self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
         self._add_wheel(step)

@@ -9,6 +9,7 @@ import pytest
 pytest.importorskip("torch")
 
 from sims import experiments  # noqa: E402
+from sims.experiments.provenance import code_fingerprint  # noqa: E402
 from sims.experiments.table import README_BEGIN, README_END, default_rows  # noqa: E402
 
 ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
@@ -17,9 +18,10 @@ ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 def test_default_rows_cover_the_table():
     names = [r.name for r in default_rows()]
     assert names[:3] == ["oracle", "blind", "wheel_imu"]
-    assert len(names) == 15 and len(set(names)) == 15
-    assert "vo (noinv) - depth" in names and "fused (inv)" in names
-    assert [r.name for r in default_rows(("inv",))][-1] == "fused (inv) - depth"
+    assert len(names) == 21 and len(set(names)) == 21
+    assert "vo (noinv) - depth" in names and "fused (inv)" in names and "fused+refine (noinv) - rgb" in names
+    assert [r.name for r in default_rows(("inv",))][-1] == "fused+refine (inv) - depth"
+    assert [r.refine for r in default_rows(("inv",)) if r.name.startswith("fused")] == [False] * 3 + [True] * 3
 
 
 def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, capsys):
@@ -65,6 +67,27 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
         experiments.main(["--episodes", "2", "--max-steps", "30", "--rows", "oracle", "--out", str(out)])
     assert exc.value.code == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_a_resumed_run_says_when_other_code_produced_its_episodes(tmp_path, capsys):
+    out = tmp_path / "exp"
+    argv = ["--episodes", "1", "--max-steps", "5", "--rows", "oracle", "--out", str(out)]
+    assert experiments.main(argv) == 0
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    rec = json.loads(lines[1])
+    assert rec["provenance"] == {"code": code_fingerprint(), "checkpoint": ""}
+    rec["provenance"]["code"] = "0" * 16  # as if an earlier version of the code had run it
+    (out / "episodes.jsonl").write_text(lines[0] + "\n" + json.dumps(rec) + "\n")
+    with pytest.raises(SystemExit) as exc:
+        experiments.main(argv)
+    assert exc.value.code == 2 and "--rerun-stale" in capsys.readouterr().err
+    assert experiments.main(argv + ["--keep-stale"]) == 0  # kept, and the table says so
+    assert json.loads((out / "table.json").read_text())["stale"] == {"oracle": 1}
+    assert experiments.main(argv + ["--rerun-stale"]) == 0
+    rerun = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()[1:]]
+    assert rerun[-1]["provenance"]["code"] == code_fingerprint()
+    assert experiments.main(argv) == 0  # the log's last word per episode is current now
+    assert json.loads((out / "table.json").read_text())["stale"] == {}
 
 
 def test_experiment_rejects_bad_arguments(tmp_path, capsys):

@@ -113,3 +113,40 @@ def test_fused_refuses_a_bad_vo_inflation_before_loading_the_model(inflation):
     with pytest.raises(ValueError, match="vo_inflation must be three positive variance factors"):
         FusedLocalizer(checkpoint="no/such/checkpoint", vo_inflation=inflation)
 
+
+
+@pytest.mark.parametrize("drop", ["", "rgb", "rgb,depth"])
+def test_fused_refines_each_vo_step_it_can(env, checkpoint, drop):
+    """By default fused aligns every frame pair the VOT saw; each alignment is counted as
+    accepted or rejected by its own check, and a rejected one falls back to the VOT's increment,
+    so VO is fused on every step that has an image pair. Without any image there is nothing to
+    align; with refine=False the refinement never runs."""
+    pytest.importorskip("cv2")
+    ep = episode_list(Split.VAL, 1, seed=3)[0]
+    r = run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint)),
+                    Faults(drop=parse_drop(drop)), max_steps=8)
+    n = len(r.vo_cov)
+    refine = r.health["refine"]
+    expected = 0 if drop == "rgb,depth" else n
+    assert refine["accepted"] + refine["rejected"] == expected
+    vo = r.health.get("vo", {"accepted": 0, "rejected": 0})
+    assert vo["accepted"] + vo["rejected"] == expected
+    plain = run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint), refine=False),
+                        Faults(drop=parse_drop(drop)), max_steps=8)
+    assert "refine" not in plain.health
+
+
+def test_integrated_gyro_yaw_is_the_trapezoid_minus_the_bias():
+    from sims.localization.refined import integrated_gyro_yaw
+    from sims.world.types import ImuSamples, Observation, StepResult, WheelReading, Action
+
+    t = np.linspace(0.0, 1.0, 11)
+    gz = 0.5 + 0.2 * t  # rad/s: integral over [0, 1] is 0.6 rad, exact for the trapezoid rule
+    obs = Observation(t=1.0, rgb=np.zeros((2, 2, 3), np.uint8), depth=np.zeros((2, 2), np.float32))
+    step = StepResult(obs=obs, t0=0.0, t1=1.0, action=Action.LEFT, collided=False, true_delta=np.zeros(3),
+                      imu=ImuSamples(t=t, gyro_z=gz, accel_xy=np.zeros((11, 2))),
+                      wheel=WheelReading(0.0, 1.0, 0.0, 0.0))
+    assert integrated_gyro_yaw(step) == pytest.approx(0.6, abs=1e-12)
+    assert integrated_gyro_yaw(step, bias=0.1) == pytest.approx(0.5, abs=1e-12)
+    empty = ImuSamples(t=t[:0], gyro_z=gz[:0], accel_xy=np.zeros((0, 2)))
+    assert integrated_gyro_yaw(StepResult(**{**step.__dict__, "imu": empty})) is None
