@@ -173,7 +173,8 @@ def main() -> None:
         ratio = statistics.median(steps["isam2"][part]) / statistics.median(plain[part])
         print(f"isam2 step / plain gtsam step, {label:13s} {ratio:5.2f}x")
     lag = steps["fixed_lag"]
-    print(f"fixed_lag step, last 50 / steps 10-60       {statistics.median(lag[tail]) / statistics.median(lag[10:60]):5.2f}x")
+    flat = statistics.median(lag[tail]) / statistics.median(lag[10:60])
+    print(f"fixed_lag step, last 50 / steps 10-60       {flat:5.2f}x")
     for backend, ts in steps.items():
         print(f"{backend:10s} 1 s step: median {statistics.median(ts[10:]) * us:7.1f} us, "
               f"last 50 steps {statistics.median(ts[tail]) * us:7.1f} us")

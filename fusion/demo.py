@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> None:
     rows = table(args.steps, seeds)
     spread = "mean +- standard error over" if len(seeds) > 1 else "one run,"
     print(f"{args.steps} steps of 1 s; {spread} seeds {seeds[0]}..{seeds[-1]}; errors against the true trajectory\n")
-    print(f"| {'sensors':20s} | {'backend':9s} | {'ATE RMSE m':15s} | {'final error m':15s} | {'RPE yaw deg':15s} | ms/step |")
+    print(f"| {'sensors':20s} | {'backend':9s} | {'ATE RMSE m':15s} | {'final error m':15s} | "
+          f"{'RPE yaw deg':15s} | ms/step |")
     print(f"|{'-' * 22}|{'-' * 11}|{'-' * 16}:|{'-' * 16}:|{'-' * 16}:|--------:|")
     for name, backend, v in rows:
         print(f"| {name:20s} | {backend:9s} | {_mean_se(v[:, 0]):>15s} | {_mean_se(v[:, 1]):>15s} | "

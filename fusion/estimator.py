@@ -4,9 +4,10 @@ Measurements are kept in a history window and applied in time order at *nodes*: 
 odometry intervals start or end at and that absolute fixes carry. Between consecutive nodes the
 pose follows a random walk around the motion of the odometry that covers the interval
 (interpolated at constant twist when the interval is part of a longer one), gyro samples are
-preintegrated into one yaw increment, and relative increments connect any two nodes. A measurement that arrives late (inside the window) makes the
-estimator rewind to the last node it does not affect and replay from there, so the estimate is
-the one in-order arrival would have given.
+preintegrated into one yaw increment, and relative increments connect any two nodes. A
+measurement that arrives late (inside the window) makes the estimator rewind to the last node it
+does not affect and replay from there, so the estimate is the one in-order arrival would have
+given.
 
 The EKF engine runs for every backend: it is the filter for `Backend.EKF`, and it makes the
 gating decisions (innovation, its covariance, NIS) for all backends, so that they fuse the same
@@ -403,7 +404,8 @@ class Estimator:
         if inn is not None:
             self._last_nis[ev.source] = inn.nis
 
-    def _motion(self, t_prev: float, t: float, refused: tuple = ()) -> tuple[set[float], Relative | None, np.ndarray | None]:
+    def _motion(self, t_prev: float, t: float, refused: tuple = ()
+                ) -> tuple[set[float], Relative | None, np.ndarray | None]:
         """The clones still needed after t_prev, the increment the motion prior follows over
         (t_prev, t], and the prior's mean.
 

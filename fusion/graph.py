@@ -123,7 +123,8 @@ class GraphBackend:
         self._cache: tuple[float, tuple] | None = None
         graph = gtsam.NonlinearFactorGraph()
         a = _frame(-pose[2])
-        graph.add(gtsam.PriorFactorPose2(_x(0), gtsam.Pose2(*pose), gtsam.noiseModel.Gaussian.Covariance(a @ cov @ a.T)))
+        graph.add(gtsam.PriorFactorPose2(_x(0), gtsam.Pose2(*pose),
+                                         gtsam.noiseModel.Gaussian.Covariance(a @ cov @ a.T)))
         graph.add(gtsam.PriorFactorVector(_b(segment), np.zeros(1),
                                           gtsam.noiseModel.Diagonal.Variances(np.array([bias_var]))))
         values = gtsam.Values()

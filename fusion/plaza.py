@@ -149,7 +149,8 @@ def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: Es
         z, cov = _wheel(config, float(s), float(th))
         a[0:2, 0:2] = se2.rot2(-z[2])
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        graph.add(gtsam.BetweenFactorPose2(X(k), X(k + 1), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Covariance(a @ cov @ a.T)))
+        graph.add(gtsam.BetweenFactorPose2(X(k), X(k + 1), gtsam.Pose2(*z),
+                                           gtsam.noiseModel.Gaussian.Covariance(a @ cov @ a.T)))
         pose = se2.compose(pose, z)
         values.insert(X(k + 1), gtsam.Pose2(*pose))
         while j < len(order) and nearest[order[j]] == k + 1:
