@@ -441,8 +441,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="read training frames from the shards per batch instead of loading the "
                          "collection into memory (for collections larger than memory)")
     ap.add_argument("--init", default=None, metavar="CHECKPOINT",
-                    help="start from this VOT checkpoint's weights, config, target statistics "
-                         "and normalisation (a new run: fresh optimizer and schedule)")
+                    help="start from this VOT checkpoint's weights, config (with --set overrides "
+                         "that keep the weight shapes), target statistics and normalisation (a new "
+                         "run: fresh optimizer and schedule)")
     ap.add_argument("--threads", type=int, default=None,
                     help="torch intra-op threads (default: torch's choice, every core)")
     ap.add_argument("--quiet", action="store_true")
@@ -474,10 +475,12 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
         config = VOConfig.from_dict(sidecar["config"])
         model = VOT(config)
     elif init:
-        if args.set:
-            raise ValueError("--init takes the checkpoint's config; drop --set")
-        model, _ = load_checkpoint(args.init)
-        config = model.config
+        start, _ = load_checkpoint(args.init)
+        # Overrides may change what the weights see (e.g. the pre-warp), not their shapes:
+        # load_state_dict below refuses a mismatch.
+        config = start.config.replace(**_parse_overrides(args.set))
+        model = VOT(config)
+        model.load_state_dict(start.state_dict())
     else:
         config = named_config(args.config, **_parse_overrides(args.set))
         model = VOT(config)

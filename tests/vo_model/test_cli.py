@@ -74,3 +74,21 @@ def test_evaluate_cli(tmp_path, capsys):
     assert eval_main(["--checkpoint", str(out / "best"), "--data", str(data),
                       "--modalities", "depth"]) == 0
     assert "| depth |" in capsys.readouterr().out
+
+
+def test_init_starts_from_a_checkpoint_with_its_statistics(tmp_path):
+    data = write_synthetic_collection(tmp_path / "d", 32, width=32, height=16, scenes=4)
+    base = ["--data", str(data), "--batch-size", "8", "--quiet", "--epochs", "1"]
+    assert train_main(base + ["--out", str(tmp_path / "a"), *SET]) == 0
+    start, _ = load_checkpoint(tmp_path / "a" / "best")
+    # A second collection with other labels: a new run would take its statistics from it.
+    other = write_synthetic_collection(tmp_path / "e", 32, width=32, height=16, scenes=4, seed=5)
+    args = ["--data", str(other), "--batch-size", "8", "--quiet", "--epochs", "1", "--threads", "1",
+            "--out", str(tmp_path / "b"), "--init", str(tmp_path / "a" / "best"),
+            "--set", "prealign_depth=true"]
+    assert train_main(args) == 0
+    model, side = load_checkpoint(tmp_path / "b" / "last")
+    assert model.config.prealign_depth and model.config.dim == 32
+    assert np.array_equal(model.target_mean.numpy(), start.target_mean.numpy())
+    assert np.array_equal(model.norms["rgb"].mean.numpy(), start.norms["rgb"].mean.numpy())
+    assert side["metadata"]["init"] == "best"
