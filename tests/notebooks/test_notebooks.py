@@ -13,10 +13,13 @@ nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("torch")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
-SMALL = {"NB_EPISODES": "2", "NB_MAX_STEPS": "40", "NB_DARK_AT": "10", "NB_SAMPLES": "150"}
+SMALL = {"NB_EPISODES": "2", "NB_MAX_STEPS": "40", "NB_DARK_AT": "10", "NB_SAMPLES": "150",
+         "NB_PLAZA_ROWS": "300"}
 # What each notebook must print and how many figures it must draw (on the small settings).
 EXPECTED = {"fused_vs_raw_vo.ipynb": (("final position error fused", "VOT yaw std", "mean NEES"), 4),
-            "vot_inside.ipynb": (("val pairs at", "mean NEES with RGB+depth", "layer 0:"), 3)}
+            "vot_inside.ipynb": (("val pairs at", "mean NEES with RGB+depth", "layer 0:"), 3),
+            "plaza.ipynb": (("Plaza2: 300 DR rows", "range scale", "ATE dead reckoning", "ATE ekf + ranges",
+                             "ATE isam2 + ranges", "ATE fixed_lag + ranges", "ATE plain gtsam iSAM2"), 2)}
 
 
 def test_every_notebook_is_checked():
