@@ -12,15 +12,20 @@ fixed-lag smoother, its own first steps (its cost must stay flat as the history 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
-import gtsam
-import numpy as np
-from gtsam.symbol_shorthand import B, X
+sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))  # this checkout's fusion, not an installed one
 
-from fusion import Estimator, EstimatorConfig, se2, wheel_increment
-from fusion.graph import isam2_params
+import gtsam  # noqa: E402
+import numpy as np  # noqa: E402
+from gtsam.symbol_shorthand import B, X  # noqa: E402
+
+from fusion import Estimator, EstimatorConfig, se2, wheel_increment  # noqa: E402
+from fusion.graph import isam2_params  # noqa: E402
 
 
 def plain_ekf_cycle(n: int) -> list[float]:
