@@ -33,7 +33,7 @@ ACTIONS = {"STOP": 0, "FORWARD": 1, "LEFT": 2, "RIGHT": 3}
 ACTION_NAMES = {v: k for k, v in ACTIONS.items()}
 NUM_ACTIONS = 4
 # Nominal yaw of each action in radians (CCW positive); used by the pre-alignment of frame t+1.
-NOMINAL_YAW = (0.0, 0.0, math.radians(30.0), -math.radians(30.0))
+NOMINAL_YAW = (0.0, 0.0, TURN_STEP, -TURN_STEP)
 # Nominal SE(2) motion (dx m, dy m, dyaw rad) of each action, for the depth-based pre-warp.
 NOMINAL_MOTION = ((0.0, 0.0, 0.0), (FORWARD_STEP, 0.0, 0.0), (0.0, 0.0, TURN_STEP),
                   (0.0, 0.0, -TURN_STEP))
