@@ -27,7 +27,7 @@ from .config import IMU_DIM, NUM_ACTIONS
 from .imageops import resize_depth, resize_rgb
 from .schema import DEPTH_SCALE, MANIFEST_NAME, SCHEMA_VERSION, read_manifest
 
-__all__ = ["VODataset", "imu_features", "find_shards", "target_stats", "write_synthetic_collection"]
+__all__ = ["VODataset", "imu_features", "find_shards", "read_labels", "target_stats", "write_synthetic_collection"]
 
 _ALIASES = {
     "increment": ("increment", "delta"),
@@ -75,6 +75,18 @@ def _get(f, name: str):
         if alias in f:
             return f[alias]
     raise KeyError(name)
+
+
+def read_labels(f, n: int, dt: float) -> dict[str, np.ndarray]:
+    """The per-sample arrays of the first `n` samples of an open shard `f` (everything but the
+    frames): action, delta, collided, imu features (`imu_features`, IMU interval `dt` s), wheel,
+    scene. KeyError names a missing dataset."""
+    return {"action": f["action"][:n].astype(np.int64),
+            "delta": _get(f, "increment")[:n].astype(np.float32),
+            "collided": f["collided"][:n].astype(bool),
+            "imu": imu_features(_get(f, "imu_gyro_z")[:n], _get(f, "imu_accel_xy")[:n], dt),
+            "wheel": f["wheel"][:n].astype(np.float32),
+            "scene": _get(f, "scene_seed")[:n].astype(np.int64)}
 
 
 def target_stats(delta: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -143,13 +155,8 @@ class VODataset:
                             x = torch.from_numpy(f[key][s:e].astype(np.int32))[:, None]
                             parts[key].append(resize_depth(x.float(), height, width)[:, 0]
                                               .numpy().astype(np.uint16))
-                    parts["action"].append(f["action"][:n].astype(np.int64))
-                    parts["delta"].append(_get(f, "increment")[:n].astype(np.float32))
-                    parts["collided"].append(f["collided"][:n].astype(bool))
-                    parts["imu"].append(imu_features(_get(f, "imu_gyro_z")[:n],
-                                                     _get(f, "imu_accel_xy")[:n], dt))
-                    parts["wheel"].append(f["wheel"][:n].astype(np.float32))
-                    parts["scene"].append(_get(f, "scene_seed")[:n].astype(np.int64))
+                    for key, value in read_labels(f, n, dt).items():
+                        parts[key].append(value)
                 except KeyError as e:
                     raise ValueError(f"data: shard {path} lacks dataset {e}") from None
             total += n

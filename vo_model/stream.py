@@ -16,21 +16,12 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import torch
 
-from .data import find_shards, imu_features, target_stats
+from .data import _get, find_shards, read_labels, target_stats
 from .imageops import resize_depth, resize_rgb
 
 __all__ = ["ShardDataset"]
 
-_ALIASES = {"increment": ("increment", "delta"), "imu_gyro_z": ("imu_gyro_z", "imu_gyro"),
-            "imu_accel_xy": ("imu_accel_xy", "imu_accel"), "scene_seed": ("scene_seed", "scene")}
 _FRAMES = ("rgb_t", "rgb_t1", "depth_t", "depth_t1")
-
-
-def _get(f, name: str):
-    for alias in _ALIASES.get(name, (name,)):
-        if alias in f:
-            return f[alias]
-    raise KeyError(name)
 
 
 class ShardDataset:
@@ -65,13 +56,8 @@ class ShardDataset:
                     n = min(n, limit - total)
                 k = int(_get(f, "imu_gyro_z").shape[1])
                 dt = float(f.attrs.get("imu_dt", 1.0 / max(k, 1)))
-                small["action"].append(f["action"][:n].astype(np.int64))
-                small["delta"].append(_get(f, "increment")[:n].astype(np.float32))
-                small["collided"].append(f["collided"][:n].astype(bool))
-                small["imu"].append(imu_features(_get(f, "imu_gyro_z")[:n],
-                                                 _get(f, "imu_accel_xy")[:n], dt))
-                small["wheel"].append(f["wheel"][:n].astype(np.float32))
-                small["scene"].append(_get(f, "scene_seed")[:n].astype(np.int64))
+                for key, value in read_labels(f, n, dt).items():
+                    small[key].append(value)
                 for key in _FRAMES:
                     if key not in f:
                         raise KeyError(key)
