@@ -10,7 +10,7 @@ from .config import Backend, EstimatorConfig, LatePolicy
 from .ekf import Innovation
 from .estimator import Estimator
 from .measurements import DiscreteAction, action_increment, wheel_increment
-from .results import GoalEstimate, SourceHealth, State
+from .results import GoalEstimate, Recovery, SourceHealth, State
 
 __all__ = [
     "Backend",
@@ -20,6 +20,7 @@ __all__ = [
     "GoalEstimate",
     "Innovation",
     "LatePolicy",
+    "Recovery",
     "SourceHealth",
     "State",
     "action_increment",

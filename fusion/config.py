@@ -66,6 +66,20 @@ class EstimatorConfig:
     a MEMS sensor's own noise (a Bosch BMI088: about 1.7e-3 m/s^2/sqrt(Hz)). A zero-velocity
     update pins the velocity to within `zero_velocity_sigma` (m/s) and, over a standing
     interval, the pose to within `stationary_sigma` (m and rad).
+
+    Gate recovery (`gate_recovery=(k, n)`; None = off): a gate refuses what disagrees with the
+    state, so once a wrong fix has been accepted (an NLOS range while the pose was uncertain) the
+    state is wrong and the gate goes on refusing the good fixes that would correct it. When k of the
+    last n fixes of one absolute source (position, heading or range) still in the history window
+    are refused, the estimator takes its state, not the source, to be wrong: at the node of the
+    oldest refused one it widens the covariance of the pose and of every pose clone by one common
+    shift, of the mean squared innovation of the refused fixes (position and ranges: x and y,
+    m^2; headings: yaw, rad^2), and applies the nodes from there again, so that the fixes are
+    gated afresh; relative measurements are unaffected by a common shift. A source that stays
+    wrong (a GPS with a constant offset) is then followed, as it would be by a filter that resets
+    to it. The smoothers get the re-gated fixes as factors and weigh them against their whole
+    history. Each recovery is listed in `Estimator.recoveries`; a source's next one needs n fixes
+    after it.
     """
 
     backend: Backend | str = Backend.EKF
@@ -102,6 +116,7 @@ class EstimatorConfig:
     velocity_prior_sigma: float = 0.5  # m/s: velocity uncertainty at the reset
     zero_velocity_sigma: float = 1e-3  # m/s: a zero-velocity update's velocity
     stationary_sigma: float = 1e-3  # m, rad: pose change over a standing interval
+    gate_recovery: tuple[int, int] | None = (6, 10)  # (k, n): k of the last n fixes refused -> widen and re-gate
 
     def __post_init__(self) -> None:
         self.backend = _parse_enum(Backend, self.backend, "backend")
@@ -123,6 +138,13 @@ class EstimatorConfig:
         for name, q in [("gate_quantile", self.gate_quantile), *self.gate_quantiles.items()]:
             if q is not None and not (0.0 < q < 1.0):
                 raise ValueError(f"EstimatorConfig: gate quantile for {name!r} must be in (0, 1) or None, got {q!r}")
+        if self.gate_recovery is not None:
+            rec = tuple(self.gate_recovery) if isinstance(self.gate_recovery, (tuple, list)) else ()
+            if (len(rec) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) for v in rec)
+                    or not 1 <= rec[0] <= rec[1]):
+                raise ValueError("EstimatorConfig: gate_recovery must be None or two ints (k, n) with "
+                                 f"1 <= k <= n (k of the last n fixes refused), got {self.gate_recovery!r}")
+            self.gate_recovery = rec
         if not isinstance(self.relinearize_skip, int) or self.relinearize_skip < 1:
             raise ValueError(f"EstimatorConfig: relinearize_skip must be an int >= 1, got {self.relinearize_skip!r}")
         if not isinstance(self.smoother_iterations, int) or self.smoother_iterations < 0:

@@ -299,6 +299,16 @@ class EkfEngine:
         H[:, c:c + 3] = ja
         return self._update(y, H, R, threshold)
 
+    def widen_pose(self, var_xy: float, var_yaw: float) -> None:
+        """P += G diag(var_xy, var_xy, var_yaw) G^T, G the identity on the pose and on each clone:
+        the whole window of poses may be off by one common shift (what a gate recovery assumes).
+        Differences between poses, hence every relative measurement, are left as they were."""
+        G = np.zeros((self.dim, 3))
+        G[POSE] = np.eye(3)
+        for k in range(len(self.clones)):
+            G[self.base + 3 * k:self.base + 3 * k + 3] = np.eye(3)
+        self.kf.P = self.kf.P + G @ np.diag([var_xy, var_xy, var_yaw]) @ G.T
+
     def update_position(self, z: np.ndarray, R: np.ndarray, threshold: float | None) -> Innovation:
         H = np.zeros((2, self.dim))
         H[0, 0] = H[1, 1] = 1.0

@@ -33,12 +33,13 @@ from .inertial_estimator import ACCEL_SOURCE, InertialMixin
 from .inertial import AccelBuffer
 from .measurements import (MOTION_KINDS, Absolute, DiscreteAction, GyroInterval, Kind, NodeGroup, Relative,
                            action_increment, wheel_increment)
-from .results import GoalEstimate, SourceCounts, SourceHealth, State
+from .results import GoalEstimate, Recovery, SourceCounts, SourceHealth, State
 from .validation import check_covariance, check_interval, check_positive, check_stamp, check_vector
 
 __all__ = ["Estimator"]
 
 IMU_SOURCE = "imu"
+RECOVERY_KINDS = (Kind.POSITION, Kind.HEADING, Kind.RANGE)  # the fixes a gate recovery watches
 
 
 @lru_cache(maxsize=64)
@@ -101,6 +102,9 @@ class Estimator(InertialMixin):
         self._last_nis: dict[str, float] = {}
         self._last_stamp: dict[str, float] = {}
         self._prunable = 0
+        self._widen: dict[float, tuple[float, float]] = {}  # node stamp -> pose variance added (gate recovery)
+        self._recovered_at: dict[str, float] = {}  # source -> node of its last gate recovery
+        self._recoveries: list[Recovery] = []
         self._ekf.reset(pose, cov, self.config.gyro_bias_sigma ** 2)
         self._prior = self._ekf.snapshot()
         self._snap[t] = self._prior
@@ -291,6 +295,11 @@ class Estimator(InertialMixin):
         return self._ekf.last
 
     @property
+    def recoveries(self) -> list[Recovery]:
+        """The gate recoveries since the reset, oldest first (`EstimatorConfig.gate_recovery`)."""
+        return list(self._recoveries)
+
+    @property
     def nodes(self) -> list[float]:
         """Stamps of the poses kept in the history window."""
         return list(self._nodes)
@@ -404,8 +413,39 @@ class Estimator(InertialMixin):
             self._apply_late_at_last(ev)  # (a zero-velocity update goes before the accelerations: replay)
         else:
             self._replay_from(self._nodes.index(ev.t))
+        if not ev.accepted and self.config.gate_recovery is not None and ev.kind in RECOVERY_KINDS:
+            self._maybe_recover(ev.source)
         self._maybe_prune()
         return bool(ev.accepted)
+
+    def _maybe_recover(self, source: str) -> None:
+        """Gate recovery (see `EstimatorConfig`): when k of the last n fixes of `source` after its
+        previous recovery are refused, widen the pose at the oldest refused one's node and replay
+        from it."""
+        k, n = self.config.gate_recovery
+        after = self._recovered_at.get(source, -np.inf)
+        fixes: list[Absolute] = []
+        for t in reversed(self._nodes):
+            if t <= after or len(fixes) >= n:
+                break
+            fixes.extend(e for e in reversed(self._at_node.get(t, ())) if e.source == source)
+        fixes = fixes[:n]
+        refused = [e for e in fixes if not e.accepted and e.residual2 is not None]
+        if len(fixes) < n or len(refused) < k:
+            return
+        i = self._nodes.index(refused[-1].stamp)
+        if i == 0:
+            i = 1  # the oldest node (reset or pruned base) is never re-applied: widen the next one
+            if len(self._nodes) < 2:
+                return
+        t = self._nodes[i]
+        var = float(np.mean([e.residual2 for e in refused]))
+        var_xy, var_yaw = (0.0, var) if refused[0].kind == Kind.HEADING else (var, 0.0)
+        old_xy, old_yaw = self._widen.get(t, (0.0, 0.0))
+        self._widen[t] = (old_xy + var_xy, old_yaw + var_yaw)
+        self._recovered_at[source] = t
+        self._recoveries.append(Recovery(t, source, len(refused), n, float(np.sqrt(var_xy)), float(np.sqrt(var_yaw))))
+        self._replay_from(i)
 
     def _is_last_in_order(self, ev) -> bool:
         evs = self._at_node[ev.stamp]
@@ -431,6 +471,8 @@ class Estimator(InertialMixin):
             inn = ekf.update_range(ev.anchor, float(ev.z[0]), float(ev.cov[0, 0]), self._threshold(ev.source, 1))
         ev.accepted = inn is not None and inn.accepted
         ev.nis = None if inn is None else inn.nis
+        if isinstance(ev, Absolute):
+            ev.residual2 = None if inn is None else float(inn.y @ inn.y) / len(inn.y)
         if inn is not None:
             self._last_nis[ev.source] = inn.nis
 
@@ -486,6 +528,9 @@ class Estimator(InertialMixin):
             keep, cover, motion = self._motion(t_prev, t, refused)
             self._ekf.begin_interval(t_prev, t, keep, motion, c.motion_sigma_xy ** 2, c.motion_sigma_yaw ** 2,
                                      bias_var, q_vel, accel_bias_var)
+            widen = self._widen.get(t)
+            if widen is not None:
+                self._ekf.widen_pose(*widen)
             self._gyro_result.pop(t, None)
             if gyro is not None:
                 z, dt = gyro
@@ -602,6 +647,8 @@ class Estimator(InertialMixin):
             for ev in self._at_node.pop(t, []):
                 self._archived[ev.source].count(ev.accepted)
         self._at_node[base] = []
+        for t in [t for t in self._widen if t <= base]:
+            del self._widen[t]
         del self._nodes[:k]
         j = bisect_right(self._rel_t1, base)
         del self._rel[:j]

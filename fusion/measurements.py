@@ -77,6 +77,7 @@ class Absolute:
     anchor: np.ndarray | None = None
     accepted: bool | None = None
     nis: float | None = None
+    residual2: float | None = None  # squared innovation per degree of freedom (m^2 or rad^2)
 
     @property
     def stamp(self) -> float:

@@ -49,12 +49,14 @@ def plaza_config(backend: str, **settings) -> EstimatorConfig:
 class PlazaRun:
     """One pass over a log. poses: (N, 3) online estimates at the GT stamps (the start pose
     first); step_seconds: (N - 1,) wall time of each DR row (its ranges, the row, the query);
-    accepted: per range row, whether it was fused (None for the reference, which has no gate)."""
+    accepted: per range row, whether it was fused (None for the reference, which has no gate);
+    recoveries: the estimator's gate recoveries (`EstimatorConfig.gate_recovery`)."""
 
     label: str
     poses: np.ndarray
     step_seconds: np.ndarray
     accepted: np.ndarray | None = None
+    recoveries: tuple = ()
 
     def ate(self, log: RangeLog) -> float:
         """Translation RMSE (m) against the ground truth, without alignment."""
@@ -103,7 +105,8 @@ def run_estimator(log: RangeLog, config: EstimatorConfig, calibration: RangeCali
         seconds[k] = time.perf_counter() - a
         prev = t
     label = config.backend.value + (" + ranges" if calibration is not None else " (odometry only)")
-    return PlazaRun(label, poses, seconds, accepted[:j] if calibration is not None else None)
+    return PlazaRun(label, poses, seconds, accepted[:j] if calibration is not None else None,
+                    tuple(est.recoveries))
 
 
 def run_gtsam_reference(log: RangeLog, calibration: RangeCalibration, config: EstimatorConfig | None = None,
@@ -204,7 +207,8 @@ def main(argv: list[str] | None = None) -> None:
             if args.nlos > 0:
                 used = mask[: len(run.accepted)]
                 print(f"|   gate: {int(np.sum(~run.accepted & used))} of {int(used.sum())} NLOS rejected, "
-                      f"{int(np.sum(~run.accepted & ~used))} of {int(np.sum(~used))} clean rejected |")
+                      f"{int(np.sum(~run.accepted & ~used))} of {int(np.sum(~used))} clean rejected, "
+                      f"{len(run.recoveries)} gate recoveries |")
         ref = run_gtsam_reference(log, cal, ranges=rows, steps=n)
         print(_row(ref.label, ref.ate(log), ref.step_seconds))
     print("\nms/row first, last: mean wall time of one DR row over the first and the last tenth of the log")

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-__all__ = ["State", "GoalEstimate", "SourceHealth", "SourceCounts"]
+__all__ = ["State", "GoalEstimate", "SourceHealth", "SourceCounts", "Recovery"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,20 @@ class SourceHealth:
     late: int
     last_nis: float | None
     last_stamp: float | None
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """One gate recovery (`EstimatorConfig.gate_recovery`): `refused` of the last `of` fixes of
+    `source` were refused, so the pose covariance was widened at node `t` (s) by sigma_xy (m, on
+    x and y) and sigma_yaw (rad) and the fixes from `t` on were gated again."""
+
+    t: float
+    source: str
+    refused: int
+    of: int
+    sigma_xy: float
+    sigma_yaw: float
 
 
 @dataclass

@@ -18,8 +18,9 @@ if not all((plaza_data_dir() / f"{name}_.mat").is_file() for name in PLAZA_LOGS)
 BACKENDS = [b.value for b in Backend]
 SLICE = 600  # DR rows: 60 s of Plaza2, 120 s of Plaza1
 # Plaza1 has no range for 97 s from t = 947 s (DR row 4735). After it the pose is known to about
-# 3 m, and the first NLOS range can pass any gate that keeps the clean ones.
-PLAZA1_BEFORE_GAP = 4700
+# 3 m, and the first NLOS range can pass any gate that keeps the clean ones (seed 0 does).
+PLAZA1_GAP_END_ROW = 5212  # the first DR row after the gap (t = 1043 s)
+PLAZA1_AFTER_GAP = 5700  # DR rows: 100 s past the gap
 
 
 def false_alarms_allowed(clean: int) -> float:
@@ -114,19 +115,21 @@ def test_every_backend_on_the_whole_log(logs, calibrations, name, backend):
 
 
 # -- NLOS outliers -------------------------------------------------------------------------------------
-def check_nlos(logs, calibrations, name: str, backend: str, steps: int, seed: int) -> None:
+def check_nlos(logs, calibrations, name: str, backend: str, steps: int | None, seed: int,
+               ate_ratio: float = 1.1, **settings) -> None:
     """5 % of the ranges made 3-15 m too long: at least 90 % of them refused (those that pass are
     a few metres long while the pose is known to about a metre), clean ones refused no more often
-    than the gate's false-alarm rate allows, and the ATE within 10 % of the clean run's."""
+    than the gate's false-alarm rate allows, and the ATE within `ate_ratio` of the clean run's."""
     log = logs[name]
     rows, mask = inject_nlos(log.ranges, np.random.default_rng(seed), 0.05)
-    run = run_estimator(log, plaza_config(backend), calibrations[name], rows, steps)
+    run = run_estimator(log, plaza_config(backend, **settings), calibrations[name], rows, steps)
     used = mask[: len(run.accepted)]
     assert used.sum() >= 10
     assert np.sum(~run.accepted & used) >= 0.9 * used.sum()
     assert np.sum(~run.accepted & ~used) <= false_alarms_allowed(int(np.sum(~used)))
-    clean = run_estimator(log, plaza_config(backend), calibrations[name], steps=steps)
-    assert run.ate(log) <= 1.1 * clean.ate(log)
+    clean = run_estimator(log, plaza_config(backend, **settings), calibrations[name], steps=steps)
+    assert clean.recoveries == ()
+    assert run.ate(log) <= ate_ratio * clean.ate(log)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -135,10 +138,29 @@ def test_nlos_outliers_are_gated_on_a_slice(logs, calibrations, name, backend):
     check_nlos(logs, calibrations, name, backend, SLICE, seed=0)
 
 
+def test_gate_recovers_from_an_nlos_range_accepted_after_the_gap(logs, calibrations):
+    """Seed 0 puts an NLOS range first after Plaza1's 97 s gap; the gate, with the pose known to
+    3 m, accepts it. Without a way back the filter then refused most clean ranges for 600 s
+    (13.6 m ATE over the 100 s after the gap); with the gate recovery it is back on track after
+    about 10 s (1.7 m over the same rows; 0.48 m without outliers) and refuses no more clean ranges
+    than its false-alarm rate allows."""
+    log = logs["Plaza1"]
+    rows = inject_nlos(log.ranges, np.random.default_rng(0), 0.05)[0]
+    after = slice(PLAZA1_GAP_END_ROW, PLAZA1_AFTER_GAP + 1)
+    errors = {}
+    for recovery in [None, (6, 10)]:
+        run = run_estimator(log, plaza_config("ekf", gate_recovery=recovery), calibrations["Plaza1"], rows,
+                            PLAZA1_AFTER_GAP)
+        errors[recovery] = metrics.ate(run.poses[after], log.gt[after, 1:4]).trans_rmse
+    assert errors[None] > 10.0  # the fault, kept visible
+    assert errors[(6, 10)] < 2.5
+    check_nlos(logs, calibrations, "Plaza1", "ekf", PLAZA1_AFTER_GAP, 0, ate_ratio=2.0)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("name", PLAZA_LOGS)
 def test_nlos_outliers_are_gated_on_the_log(logs, calibrations, name, seed):
-    """The gate is the filter's for every backend, so the EKF stands for all of them here."""
-    steps = PLAZA1_BEFORE_GAP if name == "Plaza1" else len(logs[name].dr)
-    check_nlos(logs, calibrations, name, "ekf", steps, seed)
+    """The whole logs, Plaza1's gap included. The gate is the filter's for every backend, so the
+    EKF stands for all of them here."""
+    check_nlos(logs, calibrations, name, "ekf", None, seed, ate_ratio=1.5)
