@@ -43,19 +43,21 @@ def step_times(backend: str, steps: int, imu_per_step: int, accel: bool) -> list
     tau = [float(i * h) for i in range(1, imu_per_step + 1)]
     # A FORWARD action's acceleration along s(tau) = tau - sin(2 pi tau) / (2 pi), 0.25 m.
     ax = [0.25 * 2.0 * math.pi * math.sin(2.0 * math.pi * (x - 0.5 * h)) for x in tau]
+    # The samples are drawn before the clock starts: the step times the estimator, not the RNG.
+    gyro = (0.1 + 0.001 * rng.standard_normal((steps, imu_per_step))).tolist()
+    noise = (0.3 * rng.standard_normal((steps, imu_per_step, 2))).tolist()
+    vo = np.array([0.25, 0.0, 0.1]) + 0.005 * rng.standard_normal((steps, 3))
     out = []
     t = 0.0
-    for _ in range(steps):
+    for k in range(steps):
+        w, n = gyro[k], noise[k]
         start = time.perf_counter()
         for i in range(imu_per_step):
-            w = 0.1 + 0.001 * float(rng.standard_normal())
             if accel:
-                n = rng.standard_normal(2).tolist()
-                est.add_imu(t + tau[i], w, (ax[i] + 0.3 * n[0], 0.3 * n[1]))
+                est.add_imu(t + tau[i], w[i], (ax[i] + n[i][0], n[i][1]))
             else:
-                est.add_imu(t + tau[i], w)
-        d = np.array([0.25, 0.0, 0.1]) + 0.005 * rng.standard_normal(3)
-        est.add_odometry(t, t + 1.0, d, cov)
+                est.add_imu(t + tau[i], w[i])
+        est.add_odometry(t, t + 1.0, vo[k], cov)
         est.add_wheel(t, t + 1.0, 0.25, 0.1)
         if accel:
             est.add_stationary(t + 1.0)

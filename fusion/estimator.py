@@ -190,9 +190,19 @@ class Estimator(InertialMixin):
         else:
             start = gyro.add(t, gyro_z)
         if accel_xy is not None:
-            self._last_stamp[ACCEL_SOURCE] = max(t, self._last_stamp.get(ACCEL_SOURCE, t))
-            start = min(start, self._accel.add(t, accel_xy, gyro_z))
-            if self._enable_inertial():
+            last = self._last_stamp.get(ACCEL_SOURCE)
+            if last is None or t > last:
+                self._last_stamp[ACCEL_SOURCE] = t
+            acc = self._accel
+            if acc.t and t > acc.t[-1]:  # the usual case, a newer sample: append (AccelBuffer.add's result)
+                acc.t.append(t)
+                acc.w.append(gyro_z)
+                acc.a.append(accel_xy)
+                acc.revision += 1
+                start = min(start, acc.t[-2])
+            else:
+                start = min(start, acc.add(t, accel_xy, gyro_z))
+            if not self._inertial and self._enable_inertial():
                 return True  # the whole window was replayed
         if start < self._nodes[-1] - self.config.node_tolerance:
             # The sample changes the yaw increment of intervals already applied: replay them.

@@ -86,13 +86,12 @@ class AccelBuffer(GyroBuffer):
             return None
         i = min(bisect_right(t, a), n - 1)  # first sample whose segment ends after a
         j = min(bisect_left(t, b), n - 1)  # the sample whose segment holds b
-        idx = range(i, j + 1)
         ends = np.minimum(np.array(t[i:j + 1]), b)
         ends[-1] = b
         starts = np.empty_like(ends)
         starts[0] = a
         starts[1:] = ends[:-1]
-        return starts, ends, np.array(self.w[i:j + 1]), np.array([self.a[k] for k in idx])
+        return starts, ends, np.array(self.w[i:j + 1]), np.array(self.a[i:j + 1])
 
     def prune(self, before: float) -> None:
         """Forget samples whose segments end before `before`, keeping one for segment starts."""
