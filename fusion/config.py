@@ -98,6 +98,7 @@ class EstimatorConfig:
     wheel_yaw_slip: float = 0.05  # rad of heading error per metre travelled
     wheel_yaw_scale: float = 0.05  # sigma of heading change per radian turned
     wheel_lateral_sigma: float = 0.01  # m of side slip per metre travelled (plus floor)
+    wheel_turn_slip: float = 0.0  # m of translation (along and across) per radian turned
     wheel_sigma_floor: float = 1e-3  # m or rad, so that a standing robot is not infinitely sure
     fixed_lag: float | None = None  # s; None = history window + 1 s
     smoother_iterations: int = 0  # extra relinearisation steps of the gtsam smoothers per query
@@ -126,7 +127,7 @@ class EstimatorConfig:
                     "accel_noise_density", "accel_bias_sigma", "velocity_sigma", "velocity_prior_sigma",
                     "zero_velocity_sigma", "stationary_sigma"]
         non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
-                        "wheel_lateral_sigma", "wildfire_threshold", "accel_bias_walk"]
+                        "wheel_lateral_sigma", "wheel_turn_slip", "wildfire_threshold", "accel_bias_walk"]
         for name in positive + non_negative:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v):
@@ -175,10 +176,15 @@ class EstimatorConfig:
             return 0
         return math.floor((t - t_reset) / self.gyro_bias_segment)
 
+    def wheel_lateral_var(self, distance: float, dyaw: float) -> float:
+        """Variance (m^2) of a wheel reading's side slip, which the wheels cannot see: proportional
+        to the distance travelled and the angle turned, plus the floor."""
+        return (self.wheel_lateral_sigma * abs(distance) + self.wheel_turn_slip * abs(dyaw) + self.wheel_sigma_floor) ** 2
+
     def wheel_covariance(self, distance: float, dyaw: float) -> np.ndarray:
         """Default 2x2 covariance over (arc length, heading change) of a wheel reading: slip
         proportional to the distance travelled and the angle turned, plus a floor."""
-        sd = self.wheel_distance_slip * abs(distance) + self.wheel_sigma_floor
+        sd = self.wheel_distance_slip * abs(distance) + self.wheel_turn_slip * abs(dyaw) + self.wheel_sigma_floor
         sy = self.wheel_yaw_slip * abs(distance) + self.wheel_yaw_scale * abs(dyaw) + self.wheel_sigma_floor
         return np.diag([sd * sd, sy * sy])
 

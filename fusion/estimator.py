@@ -137,8 +137,7 @@ class Estimator(InertialMixin):
         if cov is None:
             cov = c.wheel_covariance(s, th)
         cov = check_covariance(source, "cov", cov, 2)
-        lateral = (c.wheel_lateral_sigma * abs(s) + c.wheel_sigma_floor) ** 2
-        z, cov3 = wheel_increment(s, th, cov, lateral)
+        z, cov3 = wheel_increment(s, th, cov, c.wheel_lateral_var(s, th))
         return self._add_relative(Relative(t0, t1, z, cov3, source, Kind.WHEEL, self._next_seq()))
 
     def add_action(self, t0: float, t1: float, action: int, noise_multiplier: float = 0.5,

@@ -70,8 +70,7 @@ def other_log(name: str) -> str:
 
 def _wheel(config: EstimatorConfig, s: float, th: float) -> tuple[np.ndarray, np.ndarray]:
     """Increment and 3x3 covariance of one DR row under the estimator's default wheel model."""
-    lateral = (config.wheel_lateral_sigma * abs(s) + config.wheel_sigma_floor) ** 2
-    return wheel_increment(s, th, config.wheel_covariance(s, th), lateral)
+    return wheel_increment(s, th, config.wheel_covariance(s, th), config.wheel_lateral_var(s, th))
 
 
 def run_estimator(log: RangeLog, config: EstimatorConfig, calibration: RangeCalibration | None,

@@ -38,6 +38,9 @@ class EpisodeResult:
     had no VO), for VO and FUSED (else None). health: the fusion's accepted / rejected / late counts
     per source at the end (WHEEL_IMU and FUSED; else None). shadow_paths / shadow_covs: per shadow mode, its
     (N+1, 3) map-frame path and start-frame covariances (or None), as est_path / est_cov.
+    refined: the steps whose geometric refinement was fused (FUSED with refinement; else empty),
+    each (action, alignment mode, increment (3,), its 3x3 covariance, the true increment (3,)),
+    for calibrating that covariance (`sims.experiments.refine_floors`).
     """
 
     episode_id: int
@@ -60,6 +63,7 @@ class EpisodeResult:
     health: dict[str, dict] | None = None
     shadow_paths: dict[str, np.ndarray] = field(default_factory=dict)
     shadow_covs: dict[str, np.ndarray | None] = field(default_factory=dict)
+    refined: list[tuple[int, str, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def summary(self) -> dict:
         """JSON-ready: everything but the paths."""
@@ -105,6 +109,7 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
     frozen: Observation | None = None
     collided = False
     collisions_at = []
+    refined = []
     for k in range(max_steps):
         action = policy.act(obs, active.pose(), active.goal(), collided)
         step = env.step(action)
@@ -118,6 +123,9 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
             break
         seen_step, seen_prev, frozen = faults.view(k, step, obs, frozen)
         active.update(seen_step, seen_prev)
+        r = getattr(active, "last_refined", None)
+        if r is not None and r.ok:
+            refined.append((int(action), r.mode, r.increment.copy(), r.cov.copy(), np.array(step.true_delta, float)))
         est_path.append(se2.compose(start, active.pose()))
         covs.append(active.covariance())
         for name, loc in shadow.items():
@@ -150,7 +158,7 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
         est_cov=stack_covs(covs), vo_cov=np.array(vo_covs).reshape(-1, 3, 3) if vo_mode else None,
         health=active.health(), dark=sorted(m.value for m in faults.dark), frozen=sorted(m.value for m in faults.freeze),
         shadow_paths={k: np.array(v) for k, v in shadow_paths.items()},
-        shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()})
+        shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()}, refined=refined)
 
 
 _ENV = None

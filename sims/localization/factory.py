@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
-from sims.localization.refined import StepRefiner
+from sims.localization.refined import StepRefiner, loop_params
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
 from sims.world.types import Action
@@ -34,14 +34,18 @@ class LocalizerSpec:
     """Which localizer an episode runs: the `mode`, the fusion `backend` of WHEEL_IMU and FUSED,
     the VOT `checkpoint` of VO and FUSED (None: the shipped one), and whether FUSED `refine`s each
     VOT increment by dense RGB-D alignment (`sims.localization.refined`; False: the paper's VOT
-    rows), and whether WHEEL_IMU and FUSED also fuse the accelerometer with zero-velocity updates
-    at the action boundaries (`accel`; False: gyro and wheels only, as the paper's rows)."""
+    rows), whether the refinement's covariance carries the loop's floors (`refine_floors`:
+    `sims.localization.refined.LOOP_COV_FLOORS`; False: the pair-level calibration alone, which
+    `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
+    fuse the accelerometer with zero-velocity updates at the action boundaries (`accel`; False:
+    gyro and wheels only, as the paper's rows)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
     checkpoint: str | None = None
     refine: bool = True
     accel: bool = False
+    refine_floors: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -52,6 +56,8 @@ class LocalizerSpec:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
         if not isinstance(self.accel, bool):
             raise TypeError(f"accel must be a bool, got {self.accel!r}")
+        if not isinstance(self.refine_floors, bool):
+            raise TypeError(f"refine_floors must be a bool, got {self.refine_floors!r}")
         if self.accel and self.mode not in (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED):
             raise ValueError(f"accel applies to wheel_imu and fused only, not {self.mode.value}")
 
@@ -104,4 +110,5 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, spec.backend),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera) if spec.refines else None, accel=spec.accel)
+                          refiner=StepRefiner(env.camera, None if spec.refine_floors else loop_params(floors=False))
+                          if spec.refines else None, accel=spec.accel)

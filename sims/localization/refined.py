@@ -14,11 +14,36 @@ import numpy as np
 
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
-__all__ = ["LOOP_SIZE", "RefinedStep", "StepRefiner", "integrated_gyro_yaw"]
+__all__ = ["LOOP_COV_FLOORS", "LOOP_SIZE", "RefinedStep", "StepRefiner", "integrated_gyro_yaw", "loop_params"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
 LOOP_SIZE = (170, 96)
+
+# Standard deviations (m, m, rad; x, y in the body frame at t0, yaw) added in quadrature to the
+# refinement's covariance in the loop, per alignment mode. The pair-level calibration of
+# vo_model.refine holds on collected pairs, but in the loop a few accepted alignments stay at a
+# wrong start (errors of 3-15 cm under a claimed sigma below 1 cm), and a filter that believes
+# the sigma keeps that error: without floors the loop's NEES averaged 14.7. Fitted by
+# `python -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2`
+# (with `--drop rgb` for depth, `--drop depth` for rgb): results/refine_floors/.
+LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
+    "rgbd": (0.00415, 0.00989, 0.000122),
+    "depth": (0.00564, 0.01324, 0.000311),
+    "rgb": (0.0, 0.01958, 0.008708),
+}
+
+
+def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool = True) -> Any:
+    """The `vo_model.refine.RefineParams` of the loop: alignment at `size`, and the pair-level
+    covariance calibration with `LOOP_COV_FLOORS` added to its floors (`floors=False`: without)."""
+    from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
+
+    calibration = {}
+    for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
+        extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if floors else (0.0, 0.0, 0.0)
+        calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
+    return RefineParams(size=size, cov_calibration=calibration)
 
 
 def integrated_gyro_yaw(step: StepResult, bias: float = 0.0) -> float | None:
@@ -53,13 +78,13 @@ class StepRefiner:
     """Refines the VOT's increment of one step by dense alignment of the step's frame pair.
 
     `camera`: the intrinsics the frames were rendered with; `params`: a `vo_model.refine
-    .RefineParams` (None: `LOOP_PARAMS`). Needs OpenCV (in the `sim` and `refine` extras)."""
+    .RefineParams` (None: `loop_params()`). Needs OpenCV (in the `sim` and `refine` extras)."""
 
     def __init__(self, camera: CameraIntrinsics, params: Any | None = None) -> None:
-        from vo_model.refine import RefineParams, RGBDRefiner, require_cv2
+        from vo_model.refine import RGBDRefiner, require_cv2
 
         require_cv2().setNumThreads(1)  # one episode per process; workers scale across cores
-        self._refiner = RGBDRefiner(camera, params if params is not None else RefineParams(size=LOOP_SIZE))
+        self._refiner = RGBDRefiner(camera, params if params is not None else loop_params())
         self.attempts = 0
         self.accepted = 0
 

@@ -19,9 +19,12 @@ __all__ = ["TYPICAL_FORWARD_STEPS", "estimator_config_for", "WheelImuLocalizer"]
 TYPICAL_FORWARD_STEPS = 40  # forward steps of a typical val episode (about 10 m)
 
 
-def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ekf") -> EstimatorConfig:
+def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ekf",
+                         turn_slip: bool = False) -> EstimatorConfig:
     """An `EstimatorConfig` whose gyro and wheel noise match the simulator's sensor model
-    (`sims.world.config.SimConfig`; default: its defaults)."""
+    (`sims.world.config.SimConfig`; default: its defaults). `turn_slip`: also give the wheels
+    the translation a turn in place makes (`wheel_turn_slip`, from the actuation noise of a turn;
+    off by default, so that the experiment table's rows keep their wheel model)."""
     sim = sim_config if sim_config is not None else SimConfig()
     imu, wheel, act = sim.imu, sim.wheel, sim.actuation
     # The per-episode calibration error and the mean slip are systematic: over N steps they add
@@ -35,11 +38,16 @@ def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ek
     rel_yaw = math.hypot(wheel.slip_std, wheel.calibration_std)
     # Wheels report the arc they rolled and cannot see the actuators' side slip: its spread and
     # mean (per metre of a forward step) are the lateral uncertainty of a wheel increment.
-    lateral = 0.0
+    # A turn in place moves the base too (the actuators' translation noise of a turn), along and
+    # across: its larger spread per radian of the turn.
+    lateral = slip_per_rad = 0.0
     if act.enabled:
         f = act.forward
         side = math.hypot(f.translation_mean[1], math.sqrt(f.translation_var[1]))
         lateral = act.multiplier * side / sim.robot.forward_step
+        tn = act.turn
+        moved = max(math.hypot(m, math.sqrt(v)) for m, v in zip(tn.translation_mean, tn.translation_var))
+        slip_per_rad = act.multiplier * moved / sim.robot.turn_step if turn_slip else 0.0
     # The accelerometer (used only by localizers built with accel=True): the wheels' vibration,
     # white per sample, dominates the white noise; the floor's tilt is a bias in the body frame
     # that turns with the heading (a turn of dyaw changes it by 2 g tilt sin(dyaw / 2)), which
@@ -59,7 +67,7 @@ def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ek
                            wheel_distance_slip=rel,
                            wheel_yaw_scale=rel_yaw,
                            wheel_yaw_slip=max(wheel.yaw_slip_per_metre, 1e-3),
-                           wheel_lateral_sigma=lateral)
+                           wheel_lateral_sigma=lateral, wheel_turn_slip=slip_per_rad)
 
 
 class WheelImuLocalizer(Localizer):

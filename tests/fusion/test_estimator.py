@@ -68,6 +68,19 @@ def test_wheel_arc_closed_form():
     np.testing.assert_allclose(z0, [0.5, 0.0, 0.0], atol=1e-12)
 
 
+def test_wheel_turn_slip_widens_a_turn_in_place():
+    """A 0.5 rad turn in place with 6 cm of translation per radian turned: distance and side-slip
+    sigma 0.06 * 0.5 + 1e-3 (the floor) = 3.1 cm each; without it, the 1 mm floor alone."""
+    c = EstimatorConfig(wheel_turn_slip=0.06)
+    np.testing.assert_allclose(c.wheel_covariance(0.0, 0.5)[0, 0], 0.031 ** 2, rtol=1e-12)
+    assert c.wheel_lateral_var(0.0, -0.5) == pytest.approx(0.031 ** 2, rel=1e-12)
+    plain = EstimatorConfig()
+    assert plain.wheel_covariance(0.0, 0.5)[0, 0] == pytest.approx(1e-6, rel=1e-12)
+    assert plain.wheel_lateral_var(0.25, 0.0) == pytest.approx((0.01 * 0.25 + 1e-3) ** 2, rel=1e-12)
+    with pytest.raises(ValueError, match="wheel_turn_slip"):
+        EstimatorConfig(wheel_turn_slip=-0.01)
+
+
 def test_goal_in_body_frame_and_its_covariance():
     """Goal (2, 0) ahead; after an exact +90 deg turn it lies at (0, -2). With yaw variance v the
     goal's lateral variance is 4 v (lever arm 2 m) and its distance variance is 0."""

@@ -1,0 +1,144 @@
+"""Calibrate the geometric refinement's covariance in the loop: floors per alignment mode.
+
+    python -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2
+    python -m sims.experiments.refine_floors --drop depth ...   (RGB-only alignments)
+
+The refinement's covariance (`vo_model.refine`) is calibrated on collected frame pairs. In the
+loop a few accepted alignments are far off (they stay at a wrong start in scenes whose geometry
+leaves a direction unobserved, with a small claimed sigma), and a filter that believes the sigma
+carries that error for the rest of the episode. This runs `fused` episodes with the refinement
+and its pair-level covariance alone (the estimate steering the robot, as in `sims/run.py`) and,
+over every refined step that passed
+the failure check, fits per mode and axis (x, y in the body frame at t0, yaw) the floor f with
+
+    mean_k  e_k^2 / (sigma_k^2 + f^2) = 1,
+
+e_k the refined increment's error and sigma_k^2 its variance (f = 0 where the mean is already
+<= 1). The floors go to `sims.localization.refined.LOOP_COV_FLOORS` (that constant's comment
+names the run); fit them on train-split episodes and check them on val
+(`python -m sims.experiments.consistency`). Prints, per mode, the steps, the floors and the
+per-step NEES and 2-sigma coverage with and without them; writes OUT (JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sims.executor import add_executor_args
+from sims.experiments.cli import check_episode_args, require_checkpoint
+from sims.world.types import Split
+from vo_model.files import atomic_write
+
+__all__ = ["refined_errors", "fit_floors", "step_figures", "main"]
+
+
+def refined_errors(results) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per alignment mode: (errors (n, 3), variances (n, 3), covariances (n, 3, 3)) of the refined
+    steps of `results` (EpisodeResult); errors are increment minus truth, yaw wrapped."""
+    by_mode: dict[str, list] = {}
+    for r in results:
+        for _, mode, inc, cov, truth in r.refined:
+            by_mode.setdefault(mode, []).append((inc, cov, truth))
+    out = {}
+    for mode, rows in sorted(by_mode.items()):
+        err = np.array([inc - truth for inc, _, truth in rows])
+        err[:, 2] = (err[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        covs = np.array([cov for _, cov, _ in rows])
+        out[mode] = (err, np.einsum("nii->ni", covs), covs)
+    return out
+
+
+def fit_floors(err: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """The floor standard deviations (3,) that make the mean squared normalised error 1 per axis."""
+    from scipy.optimize import brentq
+
+    floors = np.zeros(3)
+    for j in range(3):
+        def excess(f: float) -> float:
+            return float(np.mean(err[:, j] ** 2 / (var[:, j] + f * f))) - 1.0
+
+        if excess(0.0 if np.all(var[:, j] > 0) else 1e-9) > 0.0:
+            floors[j] = brentq(excess, 1e-9, 10.0 * float(np.max(np.abs(err[:, j]))) + 1e-6)
+    return floors
+
+
+def step_figures(err: np.ndarray, covs: np.ndarray, floors: np.ndarray) -> dict[str, object]:
+    """Per-step NEES (mean, median; 3 is consistent) and per-axis 2-sigma coverage (0.954) with
+    the floors added to the covariances."""
+    c = covs + np.diag(np.square(floors))
+    nees = np.einsum("ni,ni->n", err, np.linalg.solve(c, err[:, :, None])[:, :, 0])
+    z = np.abs(err) / np.sqrt(np.einsum("nii->ni", c))
+    return {"nees_mean": float(nees.mean()), "nees_median": float(np.median(nees)),
+            "two_sigma": [float(v) for v in (z < 2.0).mean(axis=0)]}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sims.experiments.refine_floors", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=40, help="episodes (default 40)")
+    ap.add_argument("--split", choices=[s.value for s in Split], default="train",
+                    help="episode split (default train: fit here, check on val)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the episode list (default 1)")
+    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
+    ap.add_argument("--drop", nargs="*", default=[], choices=["rgb", "depth"],
+                    help="modalities localization never gets (default none: RGB-D alignments)")
+    ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
+    add_executor_args(ap, "episode")
+    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    check_episode_args(ap, args)
+    require_checkpoint(ap, "--checkpoint", args.checkpoint)
+
+    from tqdm import tqdm
+
+    from sims.executor import run_unordered
+    from sims.experiments.faults import Faults, Modality
+    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.localization import LocalizationMode, LocalizerSpec
+    from sims.nav.episodes import episode_list
+    from sims.world.config import SimConfig
+
+    # The floors are fitted against the pair-level covariance: the episodes run without them.
+    spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, refine_floors=False)
+    faults = Faults(drop=frozenset(Modality(m) for m in args.drop))
+    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
+    tasks = [EpisodeTask(ep, spec, faults, SimConfig(), max_steps=args.max_steps) for ep in episodes]
+    results: list = [None] * len(tasks)
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
+        results[i] = r
+        bar.update()
+    bar.close()
+    report: dict[str, object] = {"split": args.split, "seed": args.seed, "episodes": len(results),
+                                 "drop": sorted(args.drop), "modes": {}}
+    print(f"{len(results)} {args.split} episodes (seed {args.seed}), drop: {', '.join(args.drop) or 'none'}; "
+          "floors in m, m, rad; per-step NEES mean / median (3), within 2 sigma x / y / yaw (0.95)")
+    for mode, (err, var, covs) in refined_errors(results).items():
+        floors = fit_floors(err, var)
+        before, after = step_figures(err, covs, np.zeros(3)), step_figures(err, covs, floors)
+        report["modes"][mode] = {"steps": len(err), "floors": floors.tolist(), "without": before, "with": after}
+        print(f"{mode:5s} {len(err):5d} steps  floors {floors[0]:.5f} {floors[1]:.5f} {floors[2]:.6f}  "
+              f"without: NEES {before['nees_mean']:.1f} / {before['nees_median']:.2f}, 2 sigma "
+              + " / ".join(f"{v:.2f}" for v in before["two_sigma"])
+              + f"  with: NEES {after['nees_mean']:.2f} / {after['nees_median']:.2f}, 2 sigma "
+              + " / ".join(f"{v:.2f}" for v in after["two_sigma"]))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(Path(args.out), json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
