@@ -142,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_arg(ap)
     ap.add_argument("--no-refine", action="store_true", help="fused: without the geometric refinement")
     ap.add_argument("--accel", action="store_true", help="also fuse the accelerometer")
+    ap.add_argument("--refine-floors", action="store_true",
+                    help="fused: the refinement's covariance with the loop's floors "
+                         "(sims.localization.refined.LOOP_COV_FLOORS)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
     add_executor_args(ap, "episode")
     ap.add_argument("--out", default="results/consistency", help="output folder")
@@ -182,8 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
 
+    if args.refine_floors and (mode is not LocalizationMode.FUSED or args.no_refine):
+        ap.error("--refine-floors needs --mode fused with the refinement")
     spec = LocalizerSpec(mode, args.backend, args.checkpoint, refine=not args.no_refine,
-                         accel=args.accel)
+                         accel=args.accel, refine_floors=args.refine_floors)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     tasks = [EpisodeTask(ep, spec, sim_config=SimConfig(), max_steps=args.max_steps) for ep in episodes]
     runs: list = [None] * len(tasks)  # in episode order, so the figures do not depend on timing
@@ -195,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         bar.update()
     bar.close()
     report = consistency(runs)
-    name = mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
+    name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
+            + ("+floors" if args.refine_floors else ""))
     report = {"localization": name, "backend": args.backend, "split": args.split, "seed": args.seed,
               "success": float(np.mean(success)), **report}
     out = Path(args.out)

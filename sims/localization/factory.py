@@ -35,8 +35,8 @@ class LocalizerSpec:
     the VOT `checkpoint` of VO and FUSED (None: the shipped one), and whether FUSED `refine`s each
     VOT increment by dense RGB-D alignment (`sims.localization.refined`; False: the paper's VOT
     rows), whether the refinement's covariance carries the loop's floors (`refine_floors`:
-    `sims.localization.refined.LOOP_COV_FLOORS`; False: the pair-level calibration alone, which
-    `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
+    `sims.localization.refined.LOOP_COV_FLOORS`, opt-in; False: the pair-level calibration
+    alone, which `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
     fuse the accelerometer with zero-velocity updates at the action boundaries (`accel`; False:
     gyro and wheels only, as the paper's rows)."""
 
@@ -45,7 +45,7 @@ class LocalizerSpec:
     checkpoint: str | None = None
     refine: bool = True
     accel: bool = False
-    refine_floors: bool = True
+    refine_floors: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -110,5 +110,5 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, spec.backend),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera, None if spec.refine_floors else loop_params(floors=False))
+                          refiner=StepRefiner(env.camera, loop_params(floors=spec.refine_floors))
                           if spec.refines else None, accel=spec.accel)

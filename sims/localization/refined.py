@@ -26,7 +26,10 @@ LOOP_SIZE = (170, 96)
 # wrong start (errors of 3-15 cm under a claimed sigma below 1 cm), and a filter that believes
 # the sigma keeps that error: without floors the loop's NEES averaged 14.7. Fitted by
 # `python -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2`
-# (with `--drop rgb` for depth, `--drop depth` for rgb): results/refine_floors/.
+# (with `--drop rgb` for depth, `--drop depth` for rgb): results/refine_floors/. Opt-in
+# (`LocalizerSpec(refine_floors=True)`): the floors make the covariance more honest but let the
+# wheels, overconfident about the translation of a turn, pull the estimate (README, "Is the fused
+# covariance honest in the loop?").
 LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
     "rgbd": (0.00415, 0.00989, 0.000122),
     "depth": (0.00564, 0.01324, 0.000311),
@@ -34,9 +37,9 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 }
 
 
-def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool = True) -> Any:
+def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool = False) -> Any:
     """The `vo_model.refine.RefineParams` of the loop: alignment at `size`, and the pair-level
-    covariance calibration with `LOOP_COV_FLOORS` added to its floors (`floors=False`: without)."""
+    covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors`."""
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
     calibration = {}
@@ -78,7 +81,7 @@ class StepRefiner:
     """Refines the VOT's increment of one step by dense alignment of the step's frame pair.
 
     `camera`: the intrinsics the frames were rendered with; `params`: a `vo_model.refine
-    .RefineParams` (None: `loop_params()`). Needs OpenCV (in the `sim` and `refine` extras)."""
+    .RefineParams` (None: `loop_params()`, without the floors). Needs OpenCV (in the `sim` and `refine` extras)."""
 
     def __init__(self, camera: CameraIntrinsics, params: Any | None = None) -> None:
         from vo_model.refine import RGBDRefiner, require_cv2
