@@ -60,9 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-refine", action="store_true",
                     help="fused: fuse the VOT's increments as they are, without refining each one by "
                          "dense RGB-D alignment (the paper's VOT rows)")
-    ap.add_argument("--accel", action="store_true",
-                    help="wheel_imu and fused: also fuse the accelerometer, with a zero-velocity "
-                         "update at every action boundary (the other modes ignore it)")
+    accel = ap.add_mutually_exclusive_group()
+    accel.add_argument("--accel", dest="accel", action="store_true", default=None,
+                       help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
+                            "every action boundary (default: on for wheel_imu and for fused with the "
+                            "refinement, where it helps; off for fused --no-refine, where its bias "
+                            "outweighs the plain VOT; the other modes ignore it)")
+    accel.add_argument("--no-accel", dest="accel", action="store_false",
+                       help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
     add_executor_args(ap, "episode")
@@ -149,8 +154,18 @@ def main(argv: list[str] | None = None) -> int:
     config = SimConfig()
     faults = Faults(args.drop_set, args.drop_at, args.dark_set, args.dark_at, args.freeze_set, args.freeze_at)
     inertial = (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED)
+
+    def uses_accel(mode: LocalizationMode) -> bool:
+        if mode not in inertial:
+            return False
+        if args.accel is not None:
+            return args.accel
+        # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.18 ->
+        # 0.46, fused+refine 0.96 -> 0.99, but plain fused 0.66 -> 0.50.
+        return mode is LocalizationMode.WHEEL_IMU or not args.no_refine
+
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
-                                           accel=args.accel and mode in inertial),
+                                           accel=uses_accel(mode)),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

@@ -49,10 +49,13 @@ def test_two_short_episodes_end_to_end_and_workers_agree(tmp_path):
 def test_accel_fuses_the_accelerometer_in_wheel_imu_only(tmp_path):
     common = ["--episodes", "1", "--max-steps", "20", "--localization", "oracle", "wheel_imu",
               "--no-plots"]
-    assert run_cli.main(common + ["--out", str(tmp_path / "plain")]) == 0
+    assert run_cli.main(common + ["--no-accel", "--out", str(tmp_path / "plain")]) == 0
     assert run_cli.main(common + ["--accel", "--out", str(tmp_path / "accel")]) == 0
+    assert run_cli.main(common + ["--out", str(tmp_path / "default")]) == 0
     plain = {r["mode"]: r for r in json.loads((tmp_path / "plain" / "results.json").read_text())["episodes_detail"]}
     accel = {r["mode"]: r for r in json.loads((tmp_path / "accel" / "results.json").read_text())["episodes_detail"]}
+    default = {r["mode"]: r for r in json.loads((tmp_path / "default" / "results.json").read_text())["episodes_detail"]}
+    assert default["wheel_imu"]["ate"] == accel["wheel_imu"]["ate"]  # on by default for wheel_imu
     assert accel["oracle"] == plain["oracle"]  # the oracle has no estimator to feed
     assert "accel" not in plain["wheel_imu"]["health"]
     steps = accel["wheel_imu"]["num_steps"]
@@ -123,3 +126,14 @@ def test_oracle_reaches_the_goal_in_real_scenes():
             assert r.metrics.success == 1.0, f"episode {ep.episode_id} in scene {ep.scene_seed}"
             assert r.metrics.distance_to_goal < 0.36
             assert 0.3 < r.metrics.spl <= 1.0
+
+
+def test_accel_is_off_by_default_for_plain_fused(tmp_path):
+    """fused without the refinement keeps gyro and wheels only unless --accel asks (its biased
+    accelerometer outweighs the plain VOT); with the refinement it fuses the accelerometer."""
+    common = ["--episodes", "1", "--max-steps", "5", "--localization", "fused", "--no-plots"]
+    for extra, expected in [(["--no-refine"], False), (["--no-refine", "--accel"], True), ([], True)]:
+        out = tmp_path / ("run" + "".join(extra))
+        assert run_cli.main(common + extra + ["--out", str(out)]) == 0
+        [row] = json.loads((out / "results.json").read_text())["episodes_detail"]
+        assert ("accel" in row["health"]) is expected, extra
