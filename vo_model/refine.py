@@ -51,7 +51,7 @@ from fusion import se2
 __all__ = [
     "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
     "se2_to_camera", "camera_to_se2", "reproject_frame", "floor_depth_prior", "require_cv2",
-    "start_guess", "GYRO_YAW_STD",
+    "start_guess", "GYRO_YAW_STD", "DEPTH_SIGMA_FLOOR",
 ]
 
 # Std (rad) of the gyro's integrated yaw over one 1 s action: white noise of 0.002 rad/s/sqrt(Hz)
@@ -64,6 +64,12 @@ BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0],
                              [0.0, -1.0, 0.0]])
 
 MODES = ("rgbd", "rgb", "depth")
+
+# Floor (m) on the robust spread of the depth residuals, which weighs the depth term. A result
+# whose diagnostics report sigma_depth at this floor fitted depth to better than a millimetre
+# (in this world: a surface close enough for its quantised depths to agree exactly); in the
+# navigation loop such results are far off several times more often (sims.localization.refined).
+DEPTH_SIGMA_FLOOR = 1e-3
 
 
 def require_cv2():
@@ -473,7 +479,7 @@ class _Level:
                 dz1 = np.stack([np.full(n, -c), np.full(n, -s), -x1[sm, 0]], 1)
                 jd = (_sample(self.gxd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 0]
                       + _sample(self.gyd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 1] - dz1)
-                h, g, sig = _robust_terms(jd, rd[sm], 1e-3)
+                h, g, sig = _robust_terms(jd, rd[sm], DEPTH_SIGMA_FLOOR)
                 out["hessian"] += h
                 out["gradient"] += g
                 out["sigma_d"] = sig

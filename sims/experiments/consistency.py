@@ -142,9 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_arg(ap)
     ap.add_argument("--no-refine", action="store_true", help="fused: without the geometric refinement")
     ap.add_argument("--accel", action="store_true", help="also fuse the accelerometer")
-    ap.add_argument("--refine-floors", action="store_true",
-                    help="fused: the refinement's covariance with the loop's floors "
-                         "(sims.localization.refined.LOOP_COV_FLOORS)")
+    ap.add_argument("--refine-floors", nargs="?", const="global", default="none",
+                    choices=["none", "global", "depth_fit"],
+                    help="fused: the refinement's covariance with the loop's floors: global "
+                         "(the default when the flag is given alone; LOOP_COV_FLOORS on every step) or "
+                         "depth_fit (DEPTH_FIT_FLOORS, by whether the depth residual reached its floor); "
+                         "sims.localization.refined")
     ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
     add_executor_args(ap, "episode")
     ap.add_argument("--out", default="results/consistency", help="output folder")
@@ -185,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
 
-    if args.refine_floors and (mode is not LocalizationMode.FUSED or args.no_refine):
+    if args.refine_floors != "none" and (mode is not LocalizationMode.FUSED or args.no_refine):
         ap.error("--refine-floors needs --mode fused with the refinement")
     spec = LocalizerSpec(mode, args.backend, args.checkpoint, refine=not args.no_refine,
                          accel=args.accel, refine_floors=args.refine_floors)
@@ -201,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     bar.close()
     report = consistency(runs)
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
-            + ("+floors" if args.refine_floors else ""))
+            + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors])
     report = {"localization": name, "backend": args.backend, "split": args.split, "seed": args.seed,
               "success": float(np.mean(success)), **report}
     out = Path(args.out)

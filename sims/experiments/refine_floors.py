@@ -18,6 +18,11 @@ e_k the refined increment's error and sigma_k^2 its variance (f = 0 where the me
 names the run); fit them on train-split episodes and check them on val
 (`python -m sims.experiments.consistency`). Prints, per mode, the steps, the floors and the
 per-step NEES and 2-sigma coverage with and without them; writes OUT (JSON).
+
+Where a depth-using mode has steps on both sides of `sims.localization.refined.depth_at_floor`
+(the depth residual's spread at its floor: far-off results are several times more common
+there), it also fits one set of floors per side ("depth at floor" lines, the JSON's
+"depth_fit"): those go to `DEPTH_FIT_FLOORS` (`RefineFloors.DEPTH_FIT`).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ from sims.experiments.cli import check_episode_args, require_checkpoint
 from sims.world.types import Split
 from vo_model.files import atomic_write
 
-__all__ = ["refined_errors", "fit_floors", "step_figures", "main"]
+__all__ = ["refined_errors", "refined_at_floor", "fit_floors", "step_figures", "depth_fit", "main"]
 
 
 def refined_errors(results) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
@@ -43,7 +48,7 @@ def refined_errors(results) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarra
     steps of `results` (EpisodeResult); errors are increment minus truth, yaw wrapped."""
     by_mode: dict[str, list] = {}
     for r in results:
-        for _, mode, inc, cov, truth in r.refined:
+        for _, mode, inc, cov, truth, *_ in r.refined:
             by_mode.setdefault(mode, []).append((inc, cov, truth))
     out = {}
     for mode, rows in sorted(by_mode.items()):
@@ -52,6 +57,16 @@ def refined_errors(results) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarra
         covs = np.array([cov for _, cov, _ in rows])
         out[mode] = (err, np.einsum("nii->ni", covs), covs)
     return out
+
+
+def refined_at_floor(results) -> dict[str, np.ndarray]:
+    """Per alignment mode, in `refined_errors`' order: whether each step's depth residual reached
+    its floor (`sims.localization.refined.depth_at_floor`; False for records without the flag)."""
+    by_mode: dict[str, list[bool]] = {}
+    for r in results:
+        for rec in r.refined:
+            by_mode.setdefault(rec[1], []).append(bool(rec[5]) if len(rec) > 5 else False)
+    return {mode: np.array(v, dtype=bool) for mode, v in sorted(by_mode.items())}
 
 
 def fit_floors(err: np.ndarray, var: np.ndarray) -> np.ndarray:
@@ -76,6 +91,18 @@ def step_figures(err: np.ndarray, covs: np.ndarray, floors: np.ndarray) -> dict[
     z = np.abs(err) / np.sqrt(np.einsum("nii->ni", c))
     return {"nees_mean": float(nees.mean()), "nees_median": float(np.median(nees)),
             "two_sigma": [float(v) for v in (z < 2.0).mean(axis=0)]}
+
+
+def depth_fit(err: np.ndarray, var: np.ndarray, covs: np.ndarray, at_floor: np.ndarray) -> dict[str, object] | None:
+    """Floors fitted separately on the steps whose depth residual reached its floor and on the
+    others (`RefineFloors.DEPTH_FIT`), with the figures of all steps under them; None unless both
+    groups have steps."""
+    if at_floor.all() or not at_floor.any():
+        return None
+    f_at, f_other = fit_floors(err[at_floor], var[at_floor]), fit_floors(err[~at_floor], var[~at_floor])
+    widened = covs + np.array([np.diag(np.square(f_at if a else f_other)) for a in at_floor])
+    return {"steps_at_floor": int(at_floor.sum()), "floors_at_floor": f_at.tolist(), "floors_other": f_other.tolist(),
+            "with": step_figures(err, widened, np.zeros(3))}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,15 +151,24 @@ def main(argv: list[str] | None = None) -> int:
                                  "drop": sorted(args.drop), "modes": {}}
     print(f"{len(results)} {args.split} episodes (seed {args.seed}), drop: {', '.join(args.drop) or 'none'}; "
           "floors in m, m, rad; per-step NEES mean / median (3), within 2 sigma x / y / yaw (0.95)")
+    flags = refined_at_floor(results)
     for mode, (err, var, covs) in refined_errors(results).items():
         floors = fit_floors(err, var)
         before, after = step_figures(err, covs, np.zeros(3)), step_figures(err, covs, floors)
         report["modes"][mode] = {"steps": len(err), "floors": floors.tolist(), "without": before, "with": after}
+        split = depth_fit(err, var, covs, flags[mode])
+        if split is not None:
+            report["modes"][mode]["depth_fit"] = split
         print(f"{mode:5s} {len(err):5d} steps  floors {floors[0]:.5f} {floors[1]:.5f} {floors[2]:.6f}  "
               f"without: NEES {before['nees_mean']:.1f} / {before['nees_median']:.2f}, 2 sigma "
               + " / ".join(f"{v:.2f}" for v in before["two_sigma"])
               + f"  with: NEES {after['nees_mean']:.2f} / {after['nees_median']:.2f}, 2 sigma "
               + " / ".join(f"{v:.2f}" for v in after["two_sigma"]))
+        if split is not None:
+            fa, fo, w = split["floors_at_floor"], split["floors_other"], split["with"]
+            print(f"      depth at floor: {split['steps_at_floor']} steps, floors {fa[0]:.5f} {fa[1]:.5f} {fa[2]:.6f}; "
+                  f"others {fo[0]:.5f} {fo[1]:.5f} {fo[2]:.6f}  with: NEES {w['nees_mean']:.2f} / "
+                  f"{w['nees_median']:.2f}, 2 sigma " + " / ".join(f"{v:.2f}" for v in w["two_sigma"]))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         atomic_write(Path(args.out), json.dumps(report, indent=1) + "\n")

@@ -60,6 +60,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-refine", action="store_true",
                     help="fused: fuse the VOT's increments as they are, without refining each one by "
                          "dense RGB-D alignment (the paper's VOT rows)")
+    ap.add_argument("--refine-floors", choices=["none", "global", "depth_fit"], default="none",
+                    help="fused: extra covariance on each refined step (sims.localization.refined."
+                         "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
+                         "where the depth residual reached its floor (the kind of alignment that is often "
+                         "far off); more honest covariance, lower success (README); default none")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -96,6 +101,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.modes = modes
     if args.drop_at < 0:
         ap.error("--drop-at must be >= 0")
+    if args.refine_floors != "none" and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-floors needs fused among --localization, with the refinement (no --no-refine)")
     if any(m in VO_MODES for m in modes):
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
     try:
@@ -165,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
         return mode is LocalizationMode.WHEEL_IMU or not args.no_refine
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
-                                           accel=uses_accel(mode)),
+                                           accel=uses_accel(mode),
+                                           refine_floors=args.refine_floors if mode is LocalizationMode.FUSED else "none"),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

@@ -16,6 +16,7 @@ import numpy as np
 from fusion import se2
 from sims.experiments.faults import NO_FAULTS, Faults, Modality, darken_inputs, drop_inputs, freeze_inputs, parse_drop
 from sims.localization import LocalizationMode, LocalizerSpec, build_localizer
+from sims.localization.refined import depth_at_floor
 from sims.nav.geodesic import GeodesicField
 from sims.nav.measures import MAX_EPISODE_STEPS, EpisodeMetrics, TrajectoryRecorder, episode_metrics
 from sims.nav.policy import MapPlanPolicy, PolicyConfig
@@ -39,7 +40,8 @@ class EpisodeResult:
     per source at the end (WHEEL_IMU and FUSED; else None). shadow_paths / shadow_covs: per shadow mode, its
     (N+1, 3) map-frame path and start-frame covariances (or None), as est_path / est_cov.
     refined: the steps whose geometric refinement was fused (FUSED with refinement; else empty),
-    each (action, alignment mode, increment (3,), its 3x3 covariance, the true increment (3,)),
+    each (action, alignment mode, increment (3,), its 3x3 covariance, the true increment (3,),
+    whether the depth residual reached its floor (`sims.localization.refined.depth_at_floor`)),
     for calibrating that covariance (`sims.experiments.refine_floors`).
     """
 
@@ -125,7 +127,8 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
         active.update(seen_step, seen_prev)
         r = getattr(active, "last_refined", None)
         if r is not None and r.ok:
-            refined.append((int(action), r.mode, r.increment.copy(), r.cov.copy(), np.array(step.true_delta, float)))
+            refined.append((int(action), r.mode, r.increment.copy(), r.cov.copy(), np.array(step.true_delta, float),
+                            depth_at_floor(r.mode, r.diagnostics)))
         est_path.append(se2.compose(start, active.pose()))
         covs.append(active.covariance())
         for name, loc in shadow.items():

@@ -26,6 +26,7 @@ from sims.experiments.cli import add_backend_arg, check_episode_args, require_ch
 from sims.experiments.columns import COLUMNS as ALL_COLUMNS
 from sims.experiments.provenance import checkpoint_digest, code_fingerprint
 from sims.localization import LocalizationMode
+from sims.localization.refined import RefineFloors
 from sims.experiments.faults import Modality
 from sims.world.types import Split
 from vo_model.files import atomic_write
@@ -46,17 +47,22 @@ class ExperimentRow:
     the VOT checkpoint named `model` ("inv" or "noinv"; "" for the other modes); `refine`: FUSED
     with the dense RGB-D refinement of each VOT increment ("fused+refine"; plain "fused" rows
     are the paper's); `accel`: WHEEL_IMU and FUSED also fuse the accelerometer with zero-velocity
-    updates at the action boundaries ("+accel"; the paper's rows have no accelerometer)."""
+    updates at the action boundaries ("+accel"; the paper's rows have no accelerometer);
+    `floors`: the refinement's covariance with the loop's floors (`RefineFloors`; "+depthfit" for
+    DEPTH_FIT, "+floors" for GLOBAL; NONE, the pair-level calibration, by default)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
     model: str = ""
     refine: bool = False
     accel: bool = False
+    floors: RefineFloors = RefineFloors.NONE
 
     @property
     def name(self) -> str:
-        parts = [self.mode.value + ("+refine" if self.refine else "") + ("+accel" if self.accel else "")]
+        suffix = {RefineFloors.NONE: "", RefineFloors.GLOBAL: "+floors", RefineFloors.DEPTH_FIT: "+depthfit"}
+        parts = [self.mode.value + ("+refine" if self.refine else "") + ("+accel" if self.accel else "")
+                 + suffix[self.floors]]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -81,7 +87,8 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     and fused+refine x {nothing, RGB, depth dropped}; the action token alone (vo (inv) with all
     vision dropped: the paper's "blind + act"); then vo and fused per ablation model; then
     wheel_imu, fused and fused+refine with the accelerometer (wheel_imu+accel is also fused+accel
-    with all vision dropped).
+    with all vision dropped); last fused+refine with the depth-fit floors, without and with the
+    accelerometer.
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
     the two give identical estimates)."""
@@ -100,6 +107,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     if "inv" in models:
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=refine, accel=True)
                     for refine in (False, True))
+        # The refinement with the depth-fit floors on its covariance (opt-in in the localizer).
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=True, accel=accel,
+                                  floors=RefineFloors.DEPTH_FIT) for accel in (False, True))
     return rows
 
 
@@ -360,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         for row in rows:
             if (row.name, ep.episode_id) not in done and not args.no_run:
                 spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
-                                     refine=row.refine, accel=row.accel)
+                                     refine=row.refine, accel=row.accel, refine_floors=row.floors)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
-from sims.localization.refined import StepRefiner, loop_params
+from sims.localization.refined import RefineFloors, StepRefiner, loop_params
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
 from sims.world.types import Action
@@ -34,9 +34,10 @@ class LocalizerSpec:
     """Which localizer an episode runs: the `mode`, the fusion `backend` of WHEEL_IMU and FUSED,
     the VOT `checkpoint` of VO and FUSED (None: the shipped one), and whether FUSED `refine`s each
     VOT increment by dense RGB-D alignment (`sims.localization.refined`; False: the paper's VOT
-    rows), whether the refinement's covariance carries the loop's floors (`refine_floors`:
-    `sims.localization.refined.LOOP_COV_FLOORS`, opt-in; False: the pair-level calibration
-    alone, which `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
+    rows), which floors the refinement's covariance carries in the loop (`refine_floors`, a
+    `sims.localization.refined.RefineFloors` or a bool: True is GLOBAL, `LOOP_COV_FLOORS` on
+    every step; DEPTH_FIT chooses them per step; opt-in: NONE/False is the pair-level
+    calibration alone, which `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
     fuse the accelerometer with zero-velocity updates at the action boundaries (`accel`; False:
     gyro and wheels only, as the paper's rows)."""
 
@@ -45,7 +46,7 @@ class LocalizerSpec:
     checkpoint: str | None = None
     refine: bool = True
     accel: bool = False
-    refine_floors: bool = False
+    refine_floors: RefineFloors | bool = RefineFloors.NONE
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -56,8 +57,9 @@ class LocalizerSpec:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
         if not isinstance(self.accel, bool):
             raise TypeError(f"accel must be a bool, got {self.accel!r}")
-        if not isinstance(self.refine_floors, bool):
-            raise TypeError(f"refine_floors must be a bool, got {self.refine_floors!r}")
+        if not isinstance(self.refine_floors, (bool, str)):
+            raise TypeError(f"refine_floors must be a RefineFloors or a bool, got {self.refine_floors!r}")
+        object.__setattr__(self, "refine_floors", RefineFloors.of(self.refine_floors))
         if self.accel and self.mode not in (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED):
             raise ValueError(f"accel applies to wheel_imu and fused only, not {self.mode.value}")
 
@@ -110,5 +112,6 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, spec.backend),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera, loop_params(floors=spec.refine_floors))
+                          refiner=StepRefiner(env.camera, loop_params(floors=spec.refine_floors),
+                                              depth_fit=spec.refine_floors is RefineFloors.DEPTH_FIT)
                           if spec.refines else None, accel=spec.accel)

@@ -8,13 +8,15 @@ Frames: increments are the body at t1 in the body frame at t0 (REP-103; metres, 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import numpy as np
 
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
-__all__ = ["LOOP_COV_FLOORS", "LOOP_SIZE", "RefinedStep", "StepRefiner", "integrated_gyro_yaw", "loop_params"]
+__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
+           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "step_floors"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
@@ -37,14 +39,69 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 }
 
 
-def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool = False) -> Any:
+# The same fit split by `depth_at_floor`: per depth-using mode, (floors of the results whose depth
+# residual reached its floor, floors of the others), in m, m, rad. On train episodes the
+# results at the floor are about a quarter of the RGB-D alignments and hold most of the far-off
+# ones, so the others keep a covariance close to the pair-level one. Fitted by
+# `python -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2`
+# (its "depth at floor" lines; results/refine_floors/rgbd_depth_fit.json; RGB-D only so far: depth alignments use LOOP_COV_FLOORS["depth"]
+# for both, RGB-only ones LOOP_COV_FLOORS["rgb"]).
+DEPTH_FIT_FLOORS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "rgbd": ((0.00771, 0.01993, 0.0), (0.00314, 0.00845, 0.0)),
+}
+
+
+class RefineFloors(str, Enum):
+    """Which extra covariance the refinement carries in the loop (opt-in; the pair-level
+    calibration alone is NONE).
+
+    NONE: the pair-level calibration of `vo_model.refine`. GLOBAL: `LOOP_COV_FLOORS` on every
+    refined step. DEPTH_FIT: `DEPTH_FIT_FLOORS`, chosen per step by whether the depth residual
+    reached its floor (`depth_at_floor`), so that only the kind of result that is often far off
+    is widened much."""
+
+    NONE = "none"
+    GLOBAL = "global"
+    DEPTH_FIT = "depth_fit"
+
+    @classmethod
+    def of(cls, value: Any) -> RefineFloors:
+        """A RefineFloors from itself, its value, or a bool (False: NONE, True: GLOBAL)."""
+        if isinstance(value, bool):
+            return cls.GLOBAL if value else cls.NONE
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(f"refine_floors must be one of {', '.join(m.value for m in cls)} or a bool, "
+                             f"got {value!r}") from None
+
+
+def depth_at_floor(mode: str, diagnostics: dict[str, float]) -> bool:
+    """Whether an alignment in `mode` ('rgbd', 'depth'; never 'rgb') reported its depth residual
+    spread at `vo_model.refine.DEPTH_SIGMA_FLOOR` (depth fitted to better than a millimetre)."""
+    from vo_model.refine import DEPTH_SIGMA_FLOOR
+
+    return mode in ("rgbd", "depth") and 0.0 < diagnostics.get("sigma_depth", 0.0) <= DEPTH_SIGMA_FLOOR * (1.0 + 1e-9)
+
+
+def step_floors(mode: str, diagnostics: dict[str, float]) -> tuple[float, float, float]:
+    """The `RefineFloors.DEPTH_FIT` floors (m, m, rad) of one refined step."""
+    fit = DEPTH_FIT_FLOORS.get(mode)
+    if fit is None:
+        return LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0))
+    return fit[0] if depth_at_floor(mode, diagnostics) else fit[1]
+
+
+def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineFloors = False) -> Any:
     """The `vo_model.refine.RefineParams` of the loop: alignment at `size`, and the pair-level
-    covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors`."""
+    covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors` is GLOBAL
+    (or True). DEPTH_FIT floors depend on each result and are added by `StepRefiner`."""
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
     calibration = {}
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
-        extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if floors else (0.0, 0.0, 0.0)
+        glob = RefineFloors.of(floors) is RefineFloors.GLOBAL
+        extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
         calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
     return RefineParams(size=size, cov_calibration=calibration)
 
@@ -81,13 +138,16 @@ class StepRefiner:
     """Refines the VOT's increment of one step by dense alignment of the step's frame pair.
 
     `camera`: the intrinsics the frames were rendered with; `params`: a `vo_model.refine
-    .RefineParams` (None: `loop_params()`, without the floors). Needs OpenCV (in the `sim` and `refine` extras)."""
+    .RefineParams` (None: `loop_params()`, without the floors); `depth_fit`: add each result's
+    `RefineFloors.DEPTH_FIT` floors (`step_floors`) to its covariance, in quadrature. Needs OpenCV
+    (in the `sim` and `refine` extras)."""
 
-    def __init__(self, camera: CameraIntrinsics, params: Any | None = None) -> None:
+    def __init__(self, camera: CameraIntrinsics, params: Any | None = None, depth_fit: bool = False) -> None:
         from vo_model.refine import RGBDRefiner, require_cv2
 
         require_cv2().setNumThreads(1)  # one episode per process; workers scale across cores
         self._refiner = RGBDRefiner(camera, params if params is not None else loop_params())
+        self.depth_fit = bool(depth_fit)
         self.attempts = 0
         self.accepted = 0
 
@@ -104,5 +164,7 @@ class StepRefiner:
         r = self._refiner.refine(frames[0], frames[1], guess, guess_cov)
         ok = bool(r.ok) and bool(np.all(np.isfinite(r.increment))) and bool(np.all(np.isfinite(r.cov)))
         self.accepted += int(ok)
-        return RefinedStep(np.asarray(r.increment, float), np.asarray(r.cov, float), ok, r.reason, r.mode,
-                           dict(r.diagnostics))
+        cov = np.asarray(r.cov, float)
+        if self.depth_fit and ok:
+            cov = cov + np.diag(np.square(step_floors(r.mode, r.diagnostics)))
+        return RefinedStep(np.asarray(r.increment, float), cov, ok, r.reason, r.mode, dict(r.diagnostics))

@@ -9,8 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sims.experiments.refine_floors import fit_floors, main, refined_errors, step_figures
-from sims.localization.refined import LOOP_COV_FLOORS, loop_params
+from sims.experiments.refine_floors import depth_fit, fit_floors, main, refined_at_floor, refined_errors, step_figures
+from sims.localization.refined import (DEPTH_FIT_FLOORS, LOOP_COV_FLOORS, RefineFloors, depth_at_floor, loop_params,
+                                       step_floors)
 
 
 def test_floors_make_the_mean_squared_normalised_error_one():
@@ -71,3 +72,66 @@ def test_cli_fits_floors_on_a_short_episode_and_refuses_bad_arguments(tmp_path, 
         with pytest.raises(SystemExit) as exc:
             main(argv)
         assert exc.value.code == 2
+
+
+def test_depth_fit_floors_are_fitted_per_side_of_the_depth_flag():
+    """Steps at the depth floor: errors of 2 cm under a 1 cm sigma in x (floor sqrt(3e-4));
+    the others: errors inside their sigma (no floor). All steps end at NEES 1 in x."""
+    n = 8
+    at_floor = np.arange(n) < 3
+    err = np.zeros((n, 3))
+    err[at_floor, 0] = 0.02
+    err[~at_floor, 0] = 0.005
+    var = np.tile([1e-4, 1e-4, 1e-6], (n, 1))
+    covs = np.array([np.diag(v) for v in var])
+    split = depth_fit(err, var, covs, at_floor)
+    np.testing.assert_allclose(split["floors_at_floor"], [math.sqrt(3e-4), 0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(split["floors_other"], [0.0, 0.0, 0.0], atol=1e-9)
+    assert split["steps_at_floor"] == 3
+    # x: 3 steps at 4e-4 / 4e-4 = 1 and 5 at 0.25; y and yaw: 0.
+    assert split["with"]["nees_mean"] == pytest.approx((3 * 1.0 + 5 * 0.25) / 8, rel=1e-6)
+    assert depth_fit(err, var, covs, np.ones(n, bool)) is None
+    assert depth_fit(err, var, covs, np.zeros(n, bool)) is None
+
+
+def test_refined_at_floor_reads_the_flag_and_takes_old_records_as_off():
+    cov = np.eye(3) * 1e-4
+    z = np.zeros(3)
+    results = [SimpleNamespace(refined=[(1, "rgbd", z, cov, z, True), (2, "rgbd", z, cov, z, False)]),
+               SimpleNamespace(refined=[(3, "rgbd", z, cov, z), (1, "depth", z, cov, z, True)])]
+    flags = refined_at_floor(results)
+    assert flags["rgbd"].tolist() == [True, False, False] and flags["depth"].tolist() == [True]
+    assert refined_errors(results)["rgbd"][0].shape == (3, 3)
+
+
+def test_depth_at_floor_and_the_per_step_floors():
+    from vo_model.refine import DEPTH_SIGMA_FLOOR
+
+    assert depth_at_floor("rgbd", {"sigma_depth": DEPTH_SIGMA_FLOOR})
+    assert depth_at_floor("depth", {"sigma_depth": DEPTH_SIGMA_FLOOR})
+    assert not depth_at_floor("rgbd", {"sigma_depth": 1.5 * DEPTH_SIGMA_FLOOR})
+    assert not depth_at_floor("rgbd", {"sigma_depth": 0.0})  # no depth term was formed
+    assert not depth_at_floor("rgbd", {})
+    assert not depth_at_floor("rgb", {"sigma_depth": DEPTH_SIGMA_FLOOR})
+    at, other = DEPTH_FIT_FLOORS["rgbd"]
+    assert step_floors("rgbd", {"sigma_depth": DEPTH_SIGMA_FLOOR}) == at
+    assert step_floors("rgbd", {"sigma_depth": 0.01}) == other
+    assert step_floors("rgb", {}) == LOOP_COV_FLOORS["rgb"]  # no split fitted: the global floors
+    # The results at the floor are the ones that are often far off: they get the larger floors.
+    assert at[1] > other[1] > 0.0
+
+
+def test_refine_floors_in_the_spec():
+    from sims.localization import LocalizationMode, LocalizerSpec
+
+    spec = LocalizerSpec(LocalizationMode.FUSED)
+    assert spec.refine_floors is RefineFloors.NONE
+    assert LocalizerSpec(LocalizationMode.FUSED, refine_floors=True).refine_floors is RefineFloors.GLOBAL
+    assert LocalizerSpec(LocalizationMode.FUSED, refine_floors=False).refine_floors is RefineFloors.NONE
+    assert LocalizerSpec(LocalizationMode.FUSED, refine_floors="depth_fit").refine_floors is RefineFloors.DEPTH_FIT
+    with pytest.raises(ValueError, match="refine_floors must be one of none, global, depth_fit"):
+        LocalizerSpec(LocalizationMode.FUSED, refine_floors="some")
+    with pytest.raises(TypeError, match="refine_floors"):
+        LocalizerSpec(LocalizationMode.FUSED, refine_floors=1)
+    # DEPTH_FIT adds its floors per step, not in the calibration.
+    assert loop_params(floors=RefineFloors.DEPTH_FIT).cov_calibration == loop_params().cov_calibration

@@ -63,8 +63,24 @@ def test_accel_fuses_the_accelerometer_in_wheel_imu_only(tmp_path):
     assert accel["wheel_imu"]["ate"] != plain["wheel_imu"]["ate"]
 
 
+def test_refine_floors_reach_the_fused_localizer(tmp_path):
+    """--refine-floors depth_fit widens the refined steps' covariance, so the fused estimate (and
+    its error) changes; the oracle, with no estimator, is untouched."""
+    pytest.importorskip("cv2")
+    common = ["--episodes", "1", "--max-steps", "6", "--localization", "oracle", "fused", "--no-plots", "--no-accel"]
+    assert run_cli.main(common + ["--out", str(tmp_path / "none")]) == 0
+    assert run_cli.main(common + ["--refine-floors", "depth_fit", "--out", str(tmp_path / "fit")]) == 0
+    none, fit = ({r["mode"]: r for r in json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"]}
+                 for d in ("none", "fit"))
+    assert none["oracle"] == fit["oracle"]
+    assert fit["fused"]["health"]["refine"]["accepted"] >= 1
+    assert fit["fused"]["ate"] != none["fused"]["ate"]
+
+
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
-                                  ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"]])
+                                  ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"],
+                                  ["--refine-floors", "depth_fit", "--localization", "oracle"],
+                                  ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)

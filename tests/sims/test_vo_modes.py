@@ -150,3 +150,20 @@ def test_integrated_gyro_yaw_is_the_trapezoid_minus_the_bias():
     assert integrated_gyro_yaw(step, bias=0.1) == pytest.approx(0.5, abs=1e-12)
     empty = ImuSamples(t=t[:0], gyro_z=gz[:0], accel_xy=np.zeros((0, 2)))
     assert integrated_gyro_yaw(StepResult(**{**step.__dict__, "imu": empty})) is None
+
+
+def test_depth_fit_floors_widen_each_refined_step_by_its_own_floors(env, checkpoint):
+    """The first refined step is the same frame pair with and without the floors; with
+    RefineFloors.DEPTH_FIT its covariance gains exactly the floors that its own depth flag picks."""
+    pytest.importorskip("cv2")
+    from sims.localization.refined import RefineFloors, step_floors
+
+    ep = episode_list(Split.VAL, 1, seed=3)[0]
+    runs = [run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint), refine_floors=f),
+                        max_steps=3) for f in (RefineFloors.NONE, RefineFloors.DEPTH_FIT)]
+    (a0, m0, inc0, cov0, truth0, flag0), (a1, m1, inc1, cov1, truth1, flag1) = runs[0].refined[0], runs[1].refined[0]
+    assert (a0, m0, flag0) == (a1, m1, flag1) and m0 == "rgbd"
+    np.testing.assert_array_equal(inc0, inc1)
+    floors = step_floors(m0, {"sigma_depth": 1e-3 if flag0 else 1.0})
+    np.testing.assert_allclose(cov1 - cov0, np.diag(np.square(floors)), rtol=1e-9, atol=1e-15)
+    assert min(floors[:2]) > 0.0
