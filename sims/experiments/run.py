@@ -60,11 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-refine", action="store_true",
                     help="fused: fuse the VOT's increments as they are, without refining each one by "
                          "dense RGB-D alignment (the paper's VOT rows)")
-    ap.add_argument("--refine-floors", choices=["none", "global", "depth_fit"], default="none",
+    ap.add_argument("--refine-floors", choices=["auto", "none", "global", "depth_fit"], default="auto",
                     help="fused: extra covariance on each refined step (sims.localization.refined."
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
-                         "far off); more honest covariance, lower success (README); default none")
+                         "far off), none keeps the pair-level covariance. Default auto: depth_fit when fused "
+                         "also fuses the accelerometer (S 0.99 -> 0.98 on the 100 val episodes, its covariance "
+                         "within 2 sigma on >= 90 %% of steps per axis instead of 86-90 %%), else none "
+                         "(without the accelerometer the floors cost S 0.96 -> 0.89)")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -101,7 +104,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.modes = modes
     if args.drop_at < 0:
         ap.error("--drop-at must be >= 0")
-    if args.refine_floors != "none" and (args.no_refine or LocalizationMode.FUSED not in modes):
+    if args.refine_floors not in ("auto", "none") and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-floors needs fused among --localization, with the refinement (no --no-refine)")
     if any(m in VO_MODES for m in modes):
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
@@ -171,9 +174,19 @@ def main(argv: list[str] | None = None) -> int:
         # 0.46, fused+refine 0.96 -> 0.99, but plain fused 0.66 -> 0.50.
         return mode is LocalizationMode.WHEEL_IMU or not args.no_refine
 
+    def floors(mode: LocalizationMode) -> str:
+        if mode is not LocalizationMode.FUSED or args.no_refine:
+            return "none"
+        if args.refine_floors != "auto":
+            return args.refine_floors
+        # Measured on the 100 fixed val episodes (README, "Fused with the geometric refinement"):
+        # with the accelerometer the depth-fit floors cost one episode (S 0.99 -> 0.98) for a
+        # covariance inside 2 sigma on >= 90 % of steps per axis; without it they cost 0.96 -> 0.89.
+        return "depth_fit" if uses_accel(mode) else "none"
+
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
                                            accel=uses_accel(mode),
-                                           refine_floors=args.refine_floors if mode is LocalizationMode.FUSED else "none"),
+                                           refine_floors=floors(mode)),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

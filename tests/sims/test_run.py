@@ -65,7 +65,8 @@ def test_accel_fuses_the_accelerometer_in_wheel_imu_only(tmp_path):
 
 def test_refine_floors_reach_the_fused_localizer(tmp_path):
     """--refine-floors depth_fit widens the refined steps' covariance, so the fused estimate (and
-    its error) changes; the oracle, with no estimator, is untouched."""
+    its error) changes; the oracle, with no estimator, is untouched. Without the accelerometer the
+    default is none (the run without the flag)."""
     pytest.importorskip("cv2")
     common = ["--episodes", "1", "--max-steps", "6", "--localization", "oracle", "fused", "--no-plots", "--no-accel"]
     assert run_cli.main(common + ["--out", str(tmp_path / "none")]) == 0
@@ -75,6 +76,13 @@ def test_refine_floors_reach_the_fused_localizer(tmp_path):
     assert none["oracle"] == fit["oracle"]
     assert fit["fused"]["health"]["refine"]["accepted"] >= 1
     assert fit["fused"]["ate"] != none["fused"]["ate"]
+    # The default (auto) is depth_fit where fused also fuses the accelerometer, none without it.
+    accel = ["--episodes", "1", "--max-steps", "6", "--localization", "fused", "--no-plots", "--accel"]
+    for name, extra in (("auto", []), ("explicit", ["--refine-floors", "depth_fit"]), ("off", ["--refine-floors", "none"])):
+        assert run_cli.main(accel + extra + ["--out", str(tmp_path / name)]) == 0
+    ate = {d: json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]["ate"]
+           for d in ("auto", "explicit", "off")}
+    assert ate["auto"] == ate["explicit"] != ate["off"]
 
 
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
