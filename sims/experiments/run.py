@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "far off), none keeps the pair-level covariance. Default auto: depth_fit when fused "
                          "also fuses the accelerometer (S 0.99 -> 0.98 on the 100 val episodes, its covariance "
                          "within 2 sigma on >= 90 %% of steps per axis instead of 86-90 %%), else none "
-                         "(without the accelerometer the floors cost S 0.96 -> 0.89)")
+                         "(without the accelerometer the floors cost S 0.95 -> 0.89)")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             return args.refine_floors
         # Measured on the 100 fixed val episodes (README, "Fused with the geometric refinement"):
         # with the accelerometer the depth-fit floors cost one episode (S 0.99 -> 0.98) for a
-        # covariance inside 2 sigma on >= 90 % of steps per axis; without it they cost 0.96 -> 0.89.
+        # covariance inside 2 sigma on >= 90 % of steps per axis; without it they cost 0.95 -> 0.89.
         return "depth_fit" if uses_accel(mode) else "none"
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
