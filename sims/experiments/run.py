@@ -170,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             return False
         if args.accel is not None:
             return args.accel
-        # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.18 ->
-        # 0.46, fused+refine 0.96 -> 0.99, but plain fused 0.66 -> 0.50.
+        # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.22 ->
+        # 0.46, fused+refine 0.95 -> 0.99, but plain fused 0.66 -> 0.50.
         return mode is LocalizationMode.WHEEL_IMU or not args.no_refine
 
     def floors(mode: LocalizationMode) -> str:
