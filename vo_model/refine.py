@@ -66,9 +66,9 @@ BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0],
 MODES = ("rgbd", "rgb", "depth")
 
 # Floor (m) on the robust spread of the depth residuals, which weighs the depth term. A result
-# whose diagnostics report sigma_depth at this floor fitted depth to better than a millimetre
-# (in this world: a surface close enough for its quantised depths to agree exactly); in the
-# navigation loop such results are far off several times more often (sims.localization.refined).
+# whose diagnostics report sigma_depth at this floor fitted depth to better than a millimetre; in
+# the navigation loop such results are far off several times more often
+# (sims.localization.refined.depth_at_floor).
 DEPTH_SIGMA_FLOOR = 1e-3
 
 

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
-from sims.localization.refined import RefineFloors, StepRefiner, loop_params
+from sims.localization.refined import RefineFloors, StepRefiner
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
 from sims.world.types import Action
@@ -112,6 +112,5 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(env.config, spec.backend),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera, loop_params(floors=spec.refine_floors),
-                                              depth_fit=spec.refine_floors is RefineFloors.DEPTH_FIT)
+                          refiner=StepRefiner(env.camera, floors=spec.refine_floors)
                           if spec.refines else None, accel=spec.accel)

@@ -40,12 +40,12 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 
 
 # The same fit split by `depth_at_floor`: per depth-using mode, (floors of the results whose depth
-# residual reached its floor, floors of the others), in m, m, rad. On train episodes the
-# results at the floor are about a quarter of the RGB-D alignments and hold most of the far-off
-# ones, so the others keep a covariance close to the pair-level one. Fitted by
+# residual reached its floor, floors of the others), in m, m, rad. On the 40 train episodes 15 % of
+# the RGB-D alignments are at the floor, and far-off results are several times more common among
+# them, so the others keep a covariance closer to the pair-level one. Fitted by
 # `python -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2`
-# (its "depth at floor" lines; results/refine_floors/rgbd_depth_fit.json; RGB-D only so far: depth alignments use LOOP_COV_FLOORS["depth"]
-# for both, RGB-only ones LOOP_COV_FLOORS["rgb"]).
+# (its "depth at floor" lines; results/refine_floors/rgbd_depth_fit.json). RGB-D only so far:
+# depth alignments use LOOP_COV_FLOORS["depth"] for both, RGB-only ones LOOP_COV_FLOORS["rgb"].
 DEPTH_FIT_FLOORS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     "rgbd": ((0.00771, 0.01993, 0.0), (0.00314, 0.00845, 0.0)),
 }
@@ -99,8 +99,8 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
     calibration = {}
+    glob = RefineFloors.of(floors) is RefineFloors.GLOBAL
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
-        glob = RefineFloors.of(floors) is RefineFloors.GLOBAL
         extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
         calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
     return RefineParams(size=size, cov_calibration=calibration)
@@ -137,17 +137,19 @@ class RefinedStep:
 class StepRefiner:
     """Refines the VOT's increment of one step by dense alignment of the step's frame pair.
 
-    `camera`: the intrinsics the frames were rendered with; `params`: a `vo_model.refine
-    .RefineParams` (None: `loop_params()`, without the floors); `depth_fit`: add each result's
-    `RefineFloors.DEPTH_FIT` floors (`step_floors`) to its covariance, in quadrature. Needs OpenCV
+    `camera`: the intrinsics the frames were rendered with; `floors`: which loop floors the
+    covariance carries (`RefineFloors` or a bool; GLOBAL goes into the calibration of
+    `loop_params`, DEPTH_FIT adds each result's `step_floors` in quadrature); `params`: a
+    `vo_model.refine.RefineParams` to use instead of `loop_params(floors=floors)`. Needs OpenCV
     (in the `sim` and `refine` extras)."""
 
-    def __init__(self, camera: CameraIntrinsics, params: Any | None = None, depth_fit: bool = False) -> None:
+    def __init__(self, camera: CameraIntrinsics, params: Any | None = None,
+                 floors: RefineFloors | bool = RefineFloors.NONE) -> None:
         from vo_model.refine import RGBDRefiner, require_cv2
 
         require_cv2().setNumThreads(1)  # one episode per process; workers scale across cores
-        self._refiner = RGBDRefiner(camera, params if params is not None else loop_params())
-        self.depth_fit = bool(depth_fit)
+        self.floors = RefineFloors.of(floors)
+        self._refiner = RGBDRefiner(camera, params if params is not None else loop_params(floors=self.floors))
         self.attempts = 0
         self.accepted = 0
 
@@ -165,6 +167,6 @@ class StepRefiner:
         ok = bool(r.ok) and bool(np.all(np.isfinite(r.increment))) and bool(np.all(np.isfinite(r.cov)))
         self.accepted += int(ok)
         cov = np.asarray(r.cov, float)
-        if self.depth_fit and ok:
+        if self.floors is RefineFloors.DEPTH_FIT and ok:
             cov = cov + np.diag(np.square(step_floors(r.mode, r.diagnostics)))
         return RefinedStep(np.asarray(r.increment, float), cov, ok, r.reason, r.mode, dict(r.diagnostics))
