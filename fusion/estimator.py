@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from bisect import bisect_left, bisect_right, insort
 from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 
 import numpy as np
@@ -34,7 +36,7 @@ from .inertial import AccelBuffer
 from .measurements import (MOTION_KINDS, Absolute, DiscreteAction, GyroInterval, Kind, NodeGroup, Relative,
                            action_increment, wheel_increment)
 from .results import GoalEstimate, Recovery, SourceCounts, SourceHealth, State
-from .validation import check_covariance, check_interval, check_positive, check_stamp, check_vector
+from .validation import check_covariance, check_interval, check_positive, check_samples, check_stamp, check_vector
 
 __all__ = ["Estimator"]
 
@@ -105,12 +107,37 @@ class Estimator(InertialMixin):
         self._widen: dict[float, tuple[float, float]] = {}  # node stamp -> pose variance added (gate recovery)
         self._recovered_at: dict[str, float] = {}  # source -> node of its last gate recovery
         self._recoveries: list[Recovery] = []
+        self._batch_depth = getattr(self, "_batch_depth", 0)  # a reset inside batch() stays in it
+        self._pending: float | None = None  # inside batch(): the oldest node stamp still to process
         self._ekf.reset(pose, cov, self.config.gyro_bias_sigma ** 2)
         self._prior = self._ekf.snapshot()
         self._snap[t] = self._prior
         if self._graph is not None:
             self._graph.reset(t, pose, cov, self.config.gyro_bias_sigma ** 2)
         self._ready = True
+
+    @contextmanager
+    def batch(self) -> Iterator[Estimator]:
+        """Add several measurements and process them once, when the block ends.
+
+        ``with est.batch(): est.add_imu(...); est.add_odometry(...); est.add_stationary(...)``
+        gives the estimate that adding them one at a time gives (the same canonical order at each
+        node), but each affected node is processed once instead of once per measurement: a step's
+        VO, wheel and zero-velocity update, say, cost one node update, not three. Inside the
+        block the add_* calls check their input and return True for a measurement queued (False:
+        too late); the gate decides at the end (`health()`). Position, heading and range fixes
+        are processed at once when a gate recovery watches them (`EstimatorConfig.gate_recovery`
+        acts on each refusal). Queries (`state`, `goal`, `health`, `last_innovation`) inside the
+        block process what is queued first. Blocks nest; the outermost one processes. If the
+        block raises, what was queued before is still processed."""
+        self._require_ready()
+        self._batch_depth += 1
+        try:
+            yield self
+        finally:
+            self._batch_depth -= 1
+            if self._batch_depth == 0:
+                self._flush()
 
     # -- measurements ---------------------------------------------------------------------------
     def add_odometry(self, t0: float, t1: float, delta, cov, source: str = "vo") -> bool:
@@ -209,6 +236,55 @@ class Estimator(InertialMixin):
             self._replay_from(i)
         return True
 
+    def add_imu_samples(self, t, gyro_z, accel_xy=None) -> int:
+        """Several IMU samples at once: stamps `t` (N,) s, strictly increasing; yaw rates `gyro_z`
+        (N,) rad/s; optionally accelerations `accel_xy` (N, 2) m/s^2 (body frame). The same as N
+        calls of `add_imu`, in less time when the samples are newer than everything the estimator
+        holds (an IMU driver's FIFO, read once per step). Returns how many were taken (late
+        ones are refused as `add_imu` refuses them). Bad input raises before anything is added."""
+        self._require_ready()
+        src = IMU_SOURCE
+        ts = check_samples(src, "t", t, 1)
+        if ts.size and not np.all(np.diff(ts) > 0):
+            raise ValueError(f"source {src!r}: t must be strictly increasing")
+        ws = check_samples(src, "gyro_z", gyro_z, 1)
+        if ws.shape != ts.shape:
+            raise ValueError(f"source {src!r}: gyro_z must have shape {ts.shape} to match t, got {ws.shape}")
+        acc = None
+        if accel_xy is not None:
+            acc = check_samples(src, "accel_xy", accel_xy, 2)
+            if acc.shape != (ts.size, 2):
+                raise ValueError(f"source {src!r}: accel_xy must have shape ({ts.size}, 2) to match t, "
+                                 f"got {acc.shape}")
+        n = int(ts.size)
+        tl, wl = ts.tolist(), ws.tolist()
+        al = None if acc is None else [tuple(r) for r in acc.tolist()]
+        taken = k = 0
+        # The first acceleration ever switches the inertial states on (with a replay), and a
+        # sample not newer than everything may be late or land inside the history: add_imu.
+        while k < n and (tl[k] <= self._newest or (al is not None and (not self._inertial or not self._accel.t))):
+            taken += bool(self.add_imu(tl[k], wl[k], None if al is None else al[k]))
+            k += 1
+        first = k
+        if first < n:
+            gyro, tail = self._gyro, tl[first:]
+            start = gyro.t[-1] if gyro.t else tail[0]
+            gyro.t.extend(tail)
+            gyro.w.extend(wl[first:])
+            if al is not None:
+                a = self._accel
+                start = min(start, a.t[-1])
+                a.t.extend(tail)
+                a.w.extend(wl[first:])
+                a.a.extend(al[first:])
+                a.revision += n - first
+                self._last_stamp[ACCEL_SOURCE] = tail[-1]
+            self._last_stamp[src] = tail[-1]
+            self._newest = tail[-1]
+            if start < self._nodes[-1] - self.config.node_tolerance:
+                self._replay_from(max(1, bisect_right(self._nodes, start)))
+        return taken + n - first
+
     def add_position(self, t: float, xy, cov, source: str = "position") -> bool:
         """Absolute position fix (x, y) in the world frame with its 2x2 covariance."""
         source = self._check_source(source)
@@ -242,6 +318,7 @@ class Estimator(InertialMixin):
     def state(self, t: float | None = None) -> State:
         """Estimate at the newest node, or at the latest node at or before `t` (`.t` says which)."""
         self._require_ready()
+        self._flush()
         if t is None:
             stamp = self._nodes[-1]
         else:
@@ -284,6 +361,7 @@ class Estimator(InertialMixin):
 
     def health(self) -> dict[str, SourceHealth]:
         """Per source: accepted, rejected (of which late), last NIS, last stamp."""
+        self._flush()
         counts: dict[str, SourceCounts] = defaultdict(SourceCounts)
         for src, archived in self._archived.items():
             counts[src] = archived.copy()
@@ -301,6 +379,7 @@ class Estimator(InertialMixin):
     @property
     def last_innovation(self) -> Innovation | None:
         """Innovation y, its covariance S, NIS and decision of the last update applied."""
+        self._flush()
         return self._ekf.last
 
     @property
@@ -395,6 +474,10 @@ class Estimator(InertialMixin):
         self._rel_t1.insert(k, ev.t1)
         self._rel.insert(k, ev)
         self._at_node[ev.t1].append(ev)
+        if self._batch_depth:
+            # Every branch below comes down to processing the nodes after t0 (t0's too when new).
+            self._defer(self._nodes[self._nodes.index(ev.t0) + (0 if new0 else 1)])
+            return True
         if ev.t0 == last and new1 and ev.t1 == self._nodes[-1]:
             self._process_new_last()  # the common case: the next step of odometry
         elif (ev.t1 == last and not new0 and self._ekf.clone_index(ev.t0) is not None
@@ -408,6 +491,14 @@ class Estimator(InertialMixin):
     def _add_absolute(self, ev: Absolute) -> bool:
         if self._too_old(ev.t):
             return self._late(ev.source, ev.t)
+        if self._batch_depth and self.config.gate_recovery is not None and ev.kind in RECOVERY_KINDS:
+            # A gate recovery acts on each refusal as it happens: process this fix now.
+            self._flush()
+            depth, self._batch_depth = self._batch_depth, 0
+            try:
+                return self._add_absolute(ev)
+            finally:
+                self._batch_depth = depth
         ev.t, new = self._node_key(ev.t)
         self._newest = max(self._newest, ev.t)
         self._last_stamp[ev.source] = max(ev.t, self._last_stamp.get(ev.source, ev.t))
@@ -415,6 +506,9 @@ class Estimator(InertialMixin):
         if new:
             self._insert_node(ev.t)
         self._at_node[ev.t].append(ev)
+        if self._batch_depth:
+            self._defer(ev.t)
+            return True
         if new and ev.t == self._nodes[-1]:
             self._process_new_last()
         elif (ev.t == last and not new and self._is_last_in_order(ev)
@@ -585,8 +679,27 @@ class Estimator(InertialMixin):
         if self._graph is not None and ev.accepted:
             self._graph.add_events(t, [ev])
 
+    def _defer(self, stamp: float) -> None:
+        """Inside batch(): remember that the nodes from `stamp` on are to be processed."""
+        self._pending = stamp if self._pending is None else min(self._pending, stamp)
+
+    def _flush(self) -> None:
+        """Process what batch() queued: replay from its oldest node, then prune as usual."""
+        if self._pending is None:
+            return
+        stamp, self._pending = self._pending, None
+        self._replay_now(bisect_left(self._nodes, stamp))
+        self._maybe_prune()
+
     def _replay_from(self, i: int) -> None:
-        """Restore the state after node i-1 and apply nodes i.. again (node 0: the reset prior)."""
+        """Restore the state after node i-1 and apply nodes i.. again (node 0: the reset prior);
+        inside batch(), only remember to."""
+        if self._batch_depth:
+            self._defer(self._nodes[max(i, 0)])
+        else:
+            self._replay_now(i)
+
+    def _replay_now(self, i: int) -> None:
         groups = []
         if i == 0 and self._nodes[0] != self._t0:
             i = 1  # the oldest node kept is a pruned history's base: it is never re-applied
@@ -631,8 +744,8 @@ class Estimator(InertialMixin):
     def _maybe_prune(self) -> None:
         """Forget nodes and measurements older than the window, keeping the newest such node."""
         self._prunable += 1
-        if self._prunable < 64:
-            return
+        if self._prunable < 64 or self._pending is not None:
+            return  # (inside batch(), once the queued nodes are processed)
         self._prunable = 0
         horizon = self._horizon()
         k = bisect_right(self._nodes, horizon) - 1

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["check_stamp", "check_vector", "check_covariance", "check_positive", "check_interval"]
+__all__ = ["check_stamp", "check_vector", "check_covariance", "check_positive", "check_interval", "check_samples"]
 
 
 def _fail(source: str, arg: str, msg: str, exc=ValueError):
@@ -44,6 +44,20 @@ def check_vector(source: str, arg: str, v, n: int) -> np.ndarray:
         _fail(source, arg, f"must have shape ({n},), got {a.shape}")
     if not np.all(np.isfinite(a)):
         _fail(source, arg, f"must be finite, got {a.tolist()}")
+    return a
+
+
+def check_samples(source: str, arg: str, v, width: int) -> np.ndarray:
+    """A finite float array of N samples: shape (N,) when `width` is 1, else (N, width)."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        _fail(source, arg, f"must be numeric, got {type(v).__name__}", TypeError)
+    want = "(N,)" if width == 1 else f"(N, {width})"
+    if (width == 1 and a.ndim != 1) or (width > 1 and (a.ndim != 2 or a.shape[1] != width)):
+        _fail(source, arg, f"must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        _fail(source, arg, "must be finite")
     return a
 
 

@@ -173,8 +173,10 @@ class FusedLocalizer(WheelImuLocalizer):
         return (r.increment, r.cov) if r.ok else None
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
-        # Gyro first, then VO, then the wheels: the estimator orders them the same way at a
-        # stamp, and this order avoids a replay.
+        with self._est.batch():  # the step's readings processed once
+            self._update(step, prev_obs)
+
+    def _update(self, step: StepResult, prev_obs: Observation) -> None:
         self._add_imu(step)
         vo = self.front_end.predict(step, prev_obs, action_only=False)
         self._last = vo

@@ -105,9 +105,10 @@ class WheelImuLocalizer(Localizer):
         self.skipped = 0
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
-        self._add_imu(step)
-        self._add_wheel(step)
-        self._add_stationary(step)
+        with self._est.batch():  # the step's readings processed once
+            self._add_imu(step)
+            self._add_wheel(step)
+            self._add_stationary(step)
 
     def _add_stationary(self, step: StepResult) -> None:
         """With `accel`: the base stands at the end of every action (over all of a STOP)."""
@@ -123,22 +124,23 @@ class WheelImuLocalizer(Localizer):
         if imu is None:
             return
         ts, gzs = np.asarray(imu.t, dtype=float).ravel(), np.asarray(imu.gyro_z, dtype=float).ravel()
+        acc = None
         if self.accel:
             acc = np.asarray(imu.accel_xy, dtype=float).reshape(-1, 2) if imu.accel_xy is not None else None
             if acc is None or len(acc) != len(ts):
                 acc = np.full((len(ts), 2), np.nan)
-            for t, gz, a in zip(ts, gzs, acc):
-                if math.isfinite(t) and math.isfinite(gz):
-                    ok = math.isfinite(a[0]) and math.isfinite(a[1])
-                    self._est.add_imu(float(t), float(gz), (float(a[0]), float(a[1])) if ok else None)
-                else:
-                    self.skipped += 1
+        good = np.isfinite(ts) & np.isfinite(gzs)
+        self.skipped += int(np.count_nonzero(~good))
+        ts, gzs = ts[good], gzs[good]
+        if acc is not None:
+            acc = acc[good]
+        if len(ts) and np.all(np.diff(ts) > 0) and (acc is None or np.all(np.isfinite(acc))):
+            self._est.add_imu_samples(ts, gzs, acc)  # the usual case: one call for the step
             return
-        for t, gz in zip(ts, gzs):
-            if math.isfinite(t) and math.isfinite(gz):
-                self._est.add_imu(float(t), float(gz))
-            else:
-                self.skipped += 1
+        for i, (t, gz) in enumerate(zip(ts.tolist(), gzs.tolist())):
+            a = None if acc is None else acc[i]
+            ok = a is not None and math.isfinite(a[0]) and math.isfinite(a[1])
+            self._est.add_imu(t, gz, (float(a[0]), float(a[1])) if ok else None)
 
     def _add_wheel(self, step: StepResult) -> None:
         wheel = step.wheel
