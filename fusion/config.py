@@ -61,7 +61,9 @@ class EstimatorConfig:
     arrive): the velocity random-walks (`velocity_sigma` m/s/sqrt(s)) between nodes, from a prior
     N(0, `velocity_prior_sigma`^2) at the reset; the accelerometer bias (prior
     `accel_bias_sigma`, m/s^2) is constant within the gyro's bias segments and random-walks
-    (`accel_bias_walk`, m/s^2/sqrt(s)) between them. `accel_noise_density` is the white noise
+    (`accel_bias_walk`, m/s^2/sqrt(s)) between them; its per-axis scale-factor error (prior
+    `accel_scale_sigma`, dimensionless) is one constant (on a base that pitches when it
+    accelerates, gravity adds a few per cent of the forward acceleration). `accel_noise_density` is the white noise
     the preintegration assumes: on a wheeled base the vibration of the rolling wheels, far above
     a MEMS sensor's own noise (a Bosch BMI088: about 1.7e-3 m/s^2/sqrt(Hz)). A zero-velocity
     update pins the velocity to within `zero_velocity_sigma` (m/s) and, over a standing
@@ -113,6 +115,7 @@ class EstimatorConfig:
     accel_noise_density: float = 0.03  # m/s^2/sqrt(Hz): vibration + sensor white noise
     accel_bias_sigma: float = 0.1  # m/s^2: initial accelerometer bias uncertainty
     accel_bias_walk: float = 1e-3  # m/s^2/sqrt(s); 0 = constant bias
+    accel_scale_sigma: float = 0.05  # scale-factor error per axis, prior std (0.05 = 5 %)
     velocity_sigma: float = 2.0  # m/s/sqrt(s): velocity random walk between nodes
     velocity_prior_sigma: float = 0.5  # m/s: velocity uncertainty at the reset
     zero_velocity_sigma: float = 1e-3  # m/s: a zero-velocity update's velocity
@@ -124,7 +127,7 @@ class EstimatorConfig:
         self.late_policy = _parse_enum(LatePolicy, self.late_policy, "late_policy")
         positive = ["relinearize_threshold", "history_window", "motion_sigma_xy", "motion_sigma_yaw", "gyro_noise_density",
                     "gyro_bias_sigma", "gyro_bias_segment", "node_tolerance", "wheel_sigma_floor",
-                    "accel_noise_density", "accel_bias_sigma", "velocity_sigma", "velocity_prior_sigma",
+                    "accel_noise_density", "accel_bias_sigma", "accel_scale_sigma", "velocity_sigma", "velocity_prior_sigma",
                     "zero_velocity_sigma", "stationary_sigma"]
         non_negative = ["gyro_bias_walk", "wheel_distance_slip", "wheel_yaw_slip", "wheel_yaw_scale",
                         "wheel_lateral_sigma", "wheel_turn_slip", "wildfire_threshold", "accel_bias_walk"]

@@ -3,8 +3,9 @@ stochastic clones of past poses.
 
 State vector: [x, y, yaw, b, (x, y, yaw) of each clone]. World frame, additive errors. Once
 accelerations or zero-velocity updates arrive (`fusion.inertial`), the base block grows to
-[x, y, yaw, b, v_x, v_y, ba_x, ba_y, v0_x, v0_y]: the world-frame velocity (m/s), the body-frame
-accelerometer bias (m/s^2) and a clone of the velocity at the interval's start, which the
+[x, y, yaw, b, v_x, v_y, ba_x, ba_y, s_x, s_y, v0_x, v0_y]: the world-frame velocity (m/s), the
+body-frame accelerometer bias (m/s^2), its scale-factor error (dimensionless, constant) and a
+clone of the velocity at the interval's start, which the
 preintegrated accelerometer measurement relates to the velocity now. A relative
 increment z = inverse(T_t0) T_t1 is an update that involves the clone taken at t0 and the pose at
 t1 (stochastic cloning), so one interval can be measured by any number of sources. Between stamps
@@ -34,8 +35,9 @@ BIAS = 3
 BASE_DIM = 4
 VEL = slice(4, 6)  # inertial layout only
 ACCEL_BIAS = slice(6, 8)
-VEL0 = slice(8, 10)
-INERTIAL_DIM = 10
+ACCEL_SCALE = slice(8, 10)
+VEL0 = slice(10, 12)
+INERTIAL_DIM = 12
 
 
 def inv_small(S: np.ndarray) -> np.ndarray:
@@ -111,9 +113,11 @@ class EkfEngine:
 
     @staticmethod
     def with_inertial(snap: tuple[np.ndarray, np.ndarray, tuple[float, ...]], vel_var: float,
-                      accel_bias_var: float) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
+                      accel_bias_var: float, accel_scale_var: float
+                      ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
         """`snap` of the plain layout with velocity N(0, vel_var I), accelerometer bias
-        N(0, accel_bias_var I) and the velocity clone (an exact copy) inserted before the clones."""
+        N(0, accel_bias_var I), scale-factor error N(0, accel_scale_var I) and the velocity clone
+        (an exact copy) inserted before the clones."""
         x, P, clones = snap
         n = x.shape[0]
         m = n + INERTIAL_DIM - BASE_DIM
@@ -124,6 +128,7 @@ class EkfEngine:
         P2[np.ix_(idx, idx)] = P
         P2[VEL, VEL] = P2[VEL0, VEL0] = P2[VEL, VEL0] = P2[VEL0, VEL] = np.eye(2) * vel_var
         P2[ACCEL_BIAS, ACCEL_BIAS] = np.eye(2) * accel_bias_var
+        P2[ACCEL_SCALE, ACCEL_SCALE] = np.eye(2) * accel_scale_var
         return x2, P2, clones
 
     @property
@@ -167,7 +172,8 @@ class EkfEngine:
         bias random walk accumulated over the interval.
 
         Inertial layout: the velocity clone is set to the velocity (v0 = v), then v = v + w_v and
-        ba = ba + w_a, Q adding q_vel dt (q_vel in m^2/s^3) on v and `accel_bias_var` (m^2/s^4) on ba.
+        ba = ba + w_a, Q adding q_vel dt (q_vel in m^2/s^3) on v and `accel_bias_var` (m^2/s^4) on ba;
+        the scale-factor error is constant.
         """
         x, P = self.kf.x, self.kf.P
         base = self.base
@@ -334,22 +340,33 @@ class EkfEngine:
         H[0, 4] = H[1, 5] = 1.0
         return self._update(z - self.kf.x[VEL], H, R, threshold)
 
-    def update_accel(self, t_prev: float, m: AccelInterval, threshold: float | None) -> Innovation:
+    def update_accel(self, t_prev: float, m: AccelInterval, threshold: float | None,
+                     scale_ref: bool = True) -> Innovation:
         """Preintegrated accelerations over [t_prev, now]: z = [dp; dv] = h(x) + n (fusion.inertial)
-        with h over the pose clone at t_prev, the velocity clone, the pose, velocity and bias now."""
+        with h over the pose clone at t_prev, the velocity clone, the pose, velocity, bias and
+        scale-factor error now. `scale_ref` False: the scale is taken as known (its Jacobian 0)."""
         c = self.clone_index(t_prev)
         x = self.kf.x
         p0, yaw0, v0 = x[c:c + 2], float(x[c + 2]), x[VEL0]
-        p1, v1, ba = x[0:2], x[VEL], x[ACCEL_BIAS]
-        y = m.z - inertial.predict(m, p0, yaw0, v0, p1, v1, ba)
+        p1, v1, ba, sc = x[0:2], x[VEL], x[ACCEL_BIAS], x[ACCEL_SCALE]
+        y = m.z - inertial.predict(m, p0, yaw0, v0, p1, v1, ba, sc)
         # h is linear in p1 and v1, so y is exact; its Jacobian in yaw0 is not, and at the
         # predicted p1 (the random walk's: p1 = p0 when nothing covers the interval) it would be
         # zero and the update would never couple heading and position. As update_relative does,
         # it is linearised where the measurement puts p1 and v1.
         R0 = se2.rot2(yaw0)
-        p1_lin = p0 + v0 * m.dt + R0 @ (m.dp - m.Bp @ ba)
-        v1_lin = v0 + R0 @ (m.dv - m.Bv @ ba)
-        J = inertial.jacobians(m, p0, yaw0, v0, p1_lin, v1_lin)
+        g = 1.0 + sc
+        p1_lin = p0 + v0 * m.dt + R0 @ ((m.dp - m.Bp @ ba) / g)
+        v1_lin = v0 + R0 @ ((m.dv - m.Bv @ ba) / g)
+        J = inertial.jacobians(m, p0, yaw0, v0, p1_lin, v1_lin, sc)
+        # Not so the scale's: linearised there its Jacobian would be the measured motion, noise
+        # included, which the innovation also holds, and every update would grow the scale by
+        # the squared noise (a robot that stood, its pose pinned, would still learn a scale).
+        # At the state's motion (the odometry's, where odometry covers the interval) it is not.
+        Rt = R0.T
+        wp, wv = Rt @ (p1 - p0 - v0 * m.dt), Rt @ (v1 - v0)
+        J["scale"] = (np.array([[wp[0], 0.0], [0.0, wp[1]], [wv[0], 0.0], [0.0, wv[1]]]) if scale_ref
+                      else np.zeros((4, 2)))
         H = np.zeros((4, self.dim))
         H[:, c:c + 2] = J["p0"]
         H[:, c + 2:c + 3] = J["yaw0"]
@@ -357,4 +374,5 @@ class EkfEngine:
         H[:, 0:2] = J["p1"]
         H[:, VEL] = J["v1"]
         H[:, ACCEL_BIAS] = J["ba"]
+        H[:, ACCEL_SCALE] = J["scale"]
         return self._update(y, H, m.cov, threshold)

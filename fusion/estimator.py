@@ -97,6 +97,7 @@ class Estimator(InertialMixin):
         self._accel = AccelBuffer()
         self._accel_result: dict[float, Innovation] = {}  # node stamp -> accelerometer update of its interval
         self._accel_interval: dict = {}  # node stamp -> its interval's preintegrated accelerations
+        self._scale_ref: dict[float, bool] = {}  # node stamp -> whether its interval calibrates the accel scale
         self._inertial = False  # velocity and accelerometer bias in the state (first accel or ZUPT)
         self._seq = 0
         self._newest = t
@@ -337,7 +338,7 @@ class Estimator(InertialMixin):
             pose, cov, b, bv = x[0:3].copy(), P[0:3, 0:3].copy(), float(x[3]), float(P[3, 3])
             if self._inertial:
                 return State(stamp, pose, cov, b, bv, x[4:6].copy(), P[4:6, 4:6].copy(), x[6:8].copy(),
-                             P[6:8, 6:8].copy())
+                             P[6:8, 6:8].copy(), x[8:10].copy(), P[8:10, 8:10].copy())
         return State(stamp, pose, cov, b, bv)
 
     def goal(self) -> GoalEstimate:
@@ -649,7 +650,7 @@ class Estimator(InertialMixin):
                 for ev in evs:
                     if ev.kind == Kind.VELOCITY:
                         self._apply(ev)
-                self._accel_update(t_prev, t, accel)
+                self._accel_update(t_prev, t, accel, cover)
                 for ev in evs:
                     if ev.kind != Kind.VELOCITY:
                         self._apply(ev)
@@ -766,6 +767,7 @@ class Estimator(InertialMixin):
                 self._archived[ACCEL_SOURCE].count(inn.accepted)
             if t != base:
                 self._accel_interval.pop(t, None)
+                self._scale_ref.pop(t, None)
             for ev in self._at_node.pop(t, []):
                 self._archived[ev.source].count(ev.accepted)
         self._at_node[base] = []

@@ -11,10 +11,11 @@ become BetweenFactorPose2 (increments), PoseTranslationPrior2D (position), PoseR
 (heading) or a range factor to a known anchor.
 
 Once the estimator carries velocity and accelerometer bias (`fusion.inertial`), each node also
-has a velocity V(k) (2-vector, world frame, m/s) and each bias segment an accelerometer bias
-A(s) (2-vector, body frame, m/s^2): per interval a BetweenFactorVector velocity random walk, a
-BetweenFactorVector bias random walk across segments, and the preintegrated-acceleration factor
-on (X(k-1), X(k), V(k-1), V(k), A(s)); a zero-velocity update is a PriorFactorVector on V(k).
+has a velocity V(k) (2-vector, world frame, m/s), each bias segment an accelerometer bias
+A(s) (2-vector, body frame, m/s^2), and the run one scale-factor error S(0) (2-vector): per
+interval a BetweenFactorVector velocity random walk, a BetweenFactorVector bias random walk
+across segments, and the preintegrated-acceleration factor on (X(k-1), X(k), V(k-1), V(k), A(s),
+S(0)); a zero-velocity update is a PriorFactorVector on V(k).
 
 Both smoothers factorise with QR rather than Cholesky: with odometry alone the global pose is
 unobservable and its marginal grows without bound while each step stays tight, and Cholesky,
@@ -59,19 +60,27 @@ def _a(segment: int) -> int:
     return gtsam.symbol("a", segment)
 
 
-def _accel_error(m: inertial.AccelInterval, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-    """e = h(x) - [dp; dv] (fusion.inertial) over X(k-1), X(k), V(k-1), V(k), A(s). A Pose2's
+_S = gtsam.symbol("s", 0)  # the accelerometer's scale-factor error, one for the run
+
+
+def _accel_error(m: inertial.AccelInterval, fixed_scale: np.ndarray | None, this: gtsam.CustomFactor,
+                 values: gtsam.Values, H) -> np.ndarray:
+    """e = h(x) - [dp; dv] (fusion.inertial) over X(k-1), X(k), V(k-1), V(k), A(s) and S(0), or with
+    the scale-factor error `fixed_scale` instead of S(0) where no odometry calibrates it. A Pose2's
     tangent moves its translation by R(yaw) (v_x, v_y), so d e / d xi = [d e / d p R(yaw), d e / d yaw]."""
     k = this.keys()
     x0, x1 = values.atPose2(k[0]), values.atPose2(k[1])
     v0, v1, ba = values.atVector(k[2]), values.atVector(k[3]), values.atVector(k[4])
+    sc = values.atVector(k[5]) if fixed_scale is None else fixed_scale
     p0, p1 = np.array([x0.x(), x0.y()]), np.array([x1.x(), x1.y()])
-    e = inertial.predict(m, p0, x0.theta(), v0, p1, v1, ba) - m.z
+    e = inertial.predict(m, p0, x0.theta(), v0, p1, v1, ba, sc) - m.z
     if H is not None:
-        J = inertial.jacobians(m, p0, x0.theta(), v0, p1, v1)
+        J = inertial.jacobians(m, p0, x0.theta(), v0, p1, v1, sc)
         H[0] = np.hstack([J["p0"] @ se2.rot2(x0.theta()), J["yaw0"]])
         H[1] = np.hstack([J["p1"] @ se2.rot2(x1.theta()), np.zeros((4, 1))])
         H[2], H[3], H[4] = J["v0"], J["v1"], J["ba"]
+        if fixed_scale is None:
+            H[5] = J["scale"]
     return e
 
 
@@ -139,10 +148,11 @@ class GraphBackend:
         return gtsam.ISAM2(params)
 
     def reset(self, t: float, pose: np.ndarray, cov: np.ndarray, bias_var: float, bias: float = 0.0,
-              inertial: tuple[float, float] | None = None) -> None:
+              inertial: tuple[float, float, float] | None = None) -> None:
         """Start over with the prior `pose` (x, y, yaw), `cov` (additive, world frame) and the
         bias prior N(bias, bias_var) at stamp t; `inertial` = (velocity variance, accelerometer
-        bias variance) adds the priors N(0, .) on V and A of that node (None: no velocity)."""
+        bias variance, scale-factor variance) adds the priors N(0, .) on V and A of that node and
+        on S (None: no velocity)."""
         self.smoother = self._new_smoother()
         segment = self.config.bias_segment(t, t)
         self.nodes: dict[float, _Node] = {t: _Node(0, segment, [])}
@@ -174,12 +184,14 @@ class GraphBackend:
         values.insert(_b(segment), np.full(1, bias))
         stamps = {_x(0): t, _b(segment): t}
         if inertial is not None:
-            vv, av = inertial
+            vv, av, sv = inertial
             graph.add(gtsam.PriorFactorVector(_v(0), np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, vv)))
             graph.add(gtsam.PriorFactorVector(_a(aseg), np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, av)))
+            graph.add(gtsam.PriorFactorVector(_S, np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, sv)))
             values.insert(_v(0), np.zeros(2))
             values.insert(_a(aseg), np.zeros(2))
-            stamps[_v(0)] = stamps[_a(aseg)] = t
+            values.insert(_S, np.zeros(2))
+            stamps[_v(0)] = stamps[_a(aseg)] = stamps[_S] = t
         self._update(graph, values, stamps, [], owners=None)
 
     # -- building factors -----------------------------------------------------------------
@@ -223,10 +235,12 @@ class GraphBackend:
                                                      self._noise(2, var)))
             if g.accel is not None:
                 keys = [_x(k0), _x(k1), _v(k0), _v(k1), _a(g.accel_segment)]
+                if g.fixed_scale is None:
+                    keys.append(_S)
                 noise = self._noises.get(("accel", g.accel.dt))
                 if noise is None:
                     noise = self._noises[("accel", g.accel.dt)] = gtsam.noiseModel.Gaussian.Covariance(g.accel.cov)
-                out.append(gtsam.CustomFactor(noise, keys, partial(_accel_error, g.accel)))
+                out.append(gtsam.CustomFactor(noise, keys, partial(_accel_error, g.accel, g.fixed_scale)))
         return out
 
     def _noise(self, dim: int, var: float) -> gtsam.noiseModel.Base:
@@ -349,7 +363,7 @@ class GraphBackend:
                     stamps[key] = self._newest
             stamps[_b(self._newest_segment)] = self._newest
             if self.inertial:
-                stamps[_a(self._newest_aseg)] = self._newest
+                stamps[_a(self._newest_aseg)] = stamps[_S] = self._newest
         self._update(graph, values, stamps, self._remove, owners=[t for t, _ in self._pending])
         self._pending, self._new_poses, self._new_biases, self._new_stamps, self._remove = [], {}, {}, {}, []
         if self.inertial:
@@ -395,12 +409,13 @@ class GraphBackend:
         self._cache = (stamp, (pose.copy(), cov.copy(), b, bv))
         return pose, cov, b, bv
 
-    def inertial_estimate(self, stamp: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(velocity (2,), its 2x2 covariance, accelerometer bias (2,), its 2x2 covariance) at node
-        `stamp`."""
+    def inertial_estimate(self, stamp: float) -> tuple[np.ndarray, ...]:
+        """(velocity (2,), its 2x2 covariance, accelerometer bias (2,), its 2x2 covariance, scale-factor
+        error (2,), its 2x2 covariance) at node `stamp`."""
         self._flush()
         node = self.nodes[stamp]
         sm = self.smoother
         kv, ka = _v(node.key), _a(node.accel_segment)
         return (np.asarray(sm.calculateEstimateVector(kv), dtype=float), np.asarray(sm.marginalCovariance(kv)),
-                np.asarray(sm.calculateEstimateVector(ka), dtype=float), np.asarray(sm.marginalCovariance(ka)))
+                np.asarray(sm.calculateEstimateVector(ka), dtype=float), np.asarray(sm.marginalCovariance(ka)),
+                np.asarray(sm.calculateEstimateVector(_S), dtype=float), np.asarray(sm.marginalCovariance(_S)))

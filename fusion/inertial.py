@@ -1,8 +1,10 @@
 """Planar inertial odometry: accelerometer samples kept over the history window, their
 preintegration between two nodes, and the measurement model both backend families use.
 
-Model (REP-103, SI units). The accelerometer reads, in the body frame, a_m = a + b_a + n with a
-the body's acceleration, b_a the accelerometer bias (m/s^2) and n white noise of density q
+Model (REP-103, SI units). The accelerometer reads, in the body frame, a_m = (I + diag(s)) a +
+b_a + n with a the body's acceleration, s the per-axis scale-factor error (dimensionless; on a
+base that pitches under acceleration the gravity it then sees, g sin(pitch), is such a scale on
+the forward axis), b_a the accelerometer bias (m/s^2) and n white noise of density q
 (m/s^2/sqrt(Hz); on a wheeled base the vibration, not the sensor, sets it). A sample (t_i, a_i,
 w_i) stands for the mean over (t_{i-1}, t_i], like a gyro sample, and carries the yaw rate w_i
 read with it. Over a node interval [t_0, t_1] of length T, with theta_k the yaw (integrated raw
@@ -16,7 +18,12 @@ m_k its midpoint:
 (world frame, m/s) and the bias in the state, the preintegrated pair is the 4-vector measurement
 
     z = [dp; dv] = h(x) + n_z,
-    h(x) = [R(yaw_0)^T (p_1 - p_0 - v_0 T) + B_p b_a;  R(yaw_0)^T (v_1 - v_0) + B_v b_a],
+    h(x) = [(I + diag(s)) R(yaw_0)^T (p_1 - p_0 - v_0 T) + B_p b_a;  (I + diag(s)) R(yaw_0)^T (v_1 - v_0) + B_v b_a],
+
+(the scale acts on the motion the state implies, not on the noisy samples, whose noise would
+otherwise enter the measurement's Jacobian and bias the scale; it is exact when the yaw does not
+change over the interval, as in a differential-drive base's straight moves and turns in place,
+and off by about s times the yaw change times the displacement otherwise),
 
 with n_z ~ N(0, kron([[T^3/3, T^2/2], [T^2/2, T]], q^2 I_2)), the exact covariance of
 continuous white noise integrated once and twice. The rotations use the raw gyro rate: a gyro
@@ -143,36 +150,41 @@ def preintegrate(buffer: AccelBuffer, a: float, b: float, density: float, tol: f
 
 
 def predict(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
-            ba: np.ndarray) -> np.ndarray:
+            ba: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """h(x) of the module docstring: the [dp; dv] the state predicts (4,)."""
     c, s = math.cos(yaw0), math.sin(yaw0)
     dx = p1 - p0 - v0 * m.dt
     dw = v1 - v0
+    gx, gy = 1.0 + scale[0], 1.0 + scale[1]
     out = np.empty(4)
-    out[0] = c * dx[0] + s * dx[1]
-    out[1] = -s * dx[0] + c * dx[1]
-    out[2] = c * dw[0] + s * dw[1]
-    out[3] = -s * dw[0] + c * dw[1]
+    out[0] = gx * (c * dx[0] + s * dx[1])
+    out[1] = gy * (-s * dx[0] + c * dx[1])
+    out[2] = gx * (c * dw[0] + s * dw[1])
+    out[3] = gy * (-s * dw[0] + c * dw[1])
     out[0:2] += m.Bp @ ba
     out[2:4] += m.Bv @ ba
     return out
 
 
-def jacobians(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray
-              ) -> dict[str, np.ndarray]:
-    """d h / d (p0, yaw0, v0, p1, v1, ba), each 4 x n, with R^T = R(yaw0)^T.
+def jacobians(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
+              scale: np.ndarray) -> dict[str, np.ndarray]:
+    """d h / d (p0, yaw0, v0, p1, v1, ba, scale), each 4 x n, with R^T = R(yaw0)^T and
+    G = I + diag(scale).
 
-    d R^T u / d yaw0 = (w_1, -w_0) for w = R^T u."""
+    d R^T u / d yaw0 = (w_1, -w_0) for w = R^T u; d G w / d scale = diag(w)."""
     c, s = math.cos(yaw0), math.sin(yaw0)
+    g = np.array([1.0 + scale[0], 1.0 + scale[1]])
     Rt = np.array([[c, s], [-s, c]])
+    GRt = g[:, None] * Rt
     wp = Rt @ (p1 - p0 - v0 * m.dt)
     wv = Rt @ (v1 - v0)
     Z = np.zeros((2, 2))
     return {
-        "p0": np.vstack([-Rt, Z]),
-        "yaw0": np.array([[wp[1]], [-wp[0]], [wv[1]], [-wv[0]]]),
-        "v0": np.vstack([-Rt * m.dt, -Rt]),
-        "p1": np.vstack([Rt, Z]),
-        "v1": np.vstack([Z, Rt]),
+        "p0": np.vstack([-GRt, Z]),
+        "yaw0": np.array([[g[0] * wp[1]], [-g[1] * wp[0]], [g[0] * wv[1]], [-g[1] * wv[0]]]),
+        "v0": np.vstack([-GRt * m.dt, -GRt]),
+        "p1": np.vstack([GRt, Z]),
+        "v1": np.vstack([Z, GRt]),
         "ba": np.vstack([m.Bp, m.Bv]),
+        "scale": np.vstack([np.diag(wp), np.diag(wv)]),
     }

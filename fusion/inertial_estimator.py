@@ -51,27 +51,31 @@ class InertialMixin:
             return False
         self._inertial = True
         c = self.config
-        vv, bv = c.velocity_prior_sigma ** 2, c.accel_bias_sigma ** 2
+        vv, bv, sv = c.velocity_prior_sigma ** 2, c.accel_bias_sigma ** 2, c.accel_scale_sigma ** 2
         base = self._nodes[0]
         if base == self._t0:
-            self._prior = EkfEngine.with_inertial(self._prior, vv, bv)
+            self._prior = EkfEngine.with_inertial(self._prior, vv, bv, sv)
             start = self._prior
         else:  # a pruned history: it starts from the oldest node's estimate
-            start = self._snap[base] = EkfEngine.with_inertial(self._snap[base], vv, bv)
+            start = self._snap[base] = EkfEngine.with_inertial(self._snap[base], vv, bv, sv)
         if self._graph is not None:
             x, P, _ = start
             self._graph.reset(base, x[0:3].copy(), P[0:3, 0:3].copy(), float(P[3, 3]), bias=float(x[3]),
-                              inertial=(vv, bv))
+                              inertial=(vv, bv, sv))
         self._replay_from(0)
         return True
 
-    def _accel_update(self, t_prev: float, t: float, accel) -> None:
-        """Fuse the interval's preintegrated accelerations (None: the samples do not cover it)."""
+    def _accel_update(self, t_prev: float, t: float, accel, cover) -> None:
+        """Fuse the interval's preintegrated accelerations (None: the samples do not cover it).
+        `cover` is what the interval's motion prior follows: only odometry (not wheels, whose
+        tyre radius, slip and spin against an obstacle are scale errors of their own, nor the
+        action prior) calibrates the accelerometer's scale-factor error."""
         self._accel_result.pop(t, None)
         self._accel_interval.pop(t, None)
+        self._scale_ref[t] = cover is not None and cover.kind == Kind.ODOMETRY
         if accel is None:
             return
-        inn = self._ekf.update_accel(t_prev, accel, self._threshold(ACCEL_SOURCE, 4))
+        inn = self._ekf.update_accel(t_prev, accel, self._threshold(ACCEL_SOURCE, 4), self._scale_ref[t])
         self._accel_result[t] = inn
         self._accel_interval[t] = accel
         self._last_nis[ACCEL_SOURCE] = inn.nis
@@ -81,5 +85,6 @@ class InertialMixin:
         x = self._ekf.kf.x
         inn = self._accel_result.get(group.t) if group.t_prev is not None else None
         accel = self._accel_interval[group.t] if inn is not None and inn.accepted else None
+        fixed = None if self._scale_ref.get(group.t, False) else x[8:10].copy()
         return replace(group, velocity=x[4:6].copy(), accel_bias=x[6:8].copy(), accel_segment=aseg,
-                       prev_accel_segment=aseg_prev, accel=accel)
+                       prev_accel_segment=aseg_prev, accel=accel, fixed_scale=fixed)

@@ -123,12 +123,15 @@ class NodeGroup:
     events: list
     # Inertial layout only (fusion.inertial): the filter's velocity (2,) and accelerometer bias
     # (2,) after the node, the bias segments of t and t_prev, and the interval's accepted
-    # preintegrated accelerations.
+    # preintegrated accelerations; fixed_scale: None when the interval calibrates the
+    # accelerometer's scale-factor error (odometry covers it), else the filter's scale (2,), which
+    # the interval's factor then takes as known.
     velocity: np.ndarray | None = None
     accel_bias: np.ndarray | None = None
     accel_segment: int = 0
     prev_accel_segment: int | None = None
     accel: object | None = None
+    fixed_scale: np.ndarray | None = None
 
 
 def wheel_increment(distance: float, dyaw: float, cov2: np.ndarray, lateral_var: float

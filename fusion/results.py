@@ -17,8 +17,9 @@ class State:
     cov: 3x3 covariance over additive perturbations of (x, y, yaw) in the world frame;
     gyro_bias: rad/s, with variance `gyro_bias_var`.
     velocity (2,), m/s, world frame, with 2x2 `velocity_cov`; accel_bias (2,), m/s^2, body
-    frame, with 2x2 `accel_bias_cov`: only once accelerations or zero-velocity updates arrived
-    (None before).
+    frame, with 2x2 `accel_bias_cov`; accel_scale (2,), the accelerometer's scale-factor error
+    per body axis (dimensionless), with 2x2 `accel_scale_cov`: only once accelerations or
+    zero-velocity updates arrived (None before).
     """
 
     t: float
@@ -30,6 +31,8 @@ class State:
     velocity_cov: np.ndarray | None = None
     accel_bias: np.ndarray | None = None
     accel_bias_cov: np.ndarray | None = None
+    accel_scale: np.ndarray | None = None
+    accel_scale_cov: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -42,10 +42,11 @@ def profile_rates(total: float, n: int, T: float) -> np.ndarray:
 
 def make_inertial_stream(rng: np.random.Generator, steps: int, accel_bias=(0.06, -0.04), gyro_bias: float = 0.004,
                          T: float = 1.0, zupt: bool = True, accel: bool = True, actions=None,
-                         noise: bool = True) -> InertialStream:
+                         noise: bool = True, accel_scale=(0.0, 0.0)) -> InertialStream:
     """`steps` actions (random FORWARD/LEFT/RIGHT/STOP unless `actions`), IMU samples at RATE with
-    constant biases and white noise of ACCEL_DENSITY / GYRO_DENSITY, and a zero-velocity update
-    at every action boundary (`zupt`; a STOP also says the whole step stood)."""
+    constant biases, the accelerometer's scale-factor error `accel_scale` (per body axis) and
+    white noise of ACCEL_DENSITY / GYRO_DENSITY, and a zero-velocity update at every action
+    boundary (`zupt`; a STOP also says the whole step stood)."""
     out = InertialStream()
     n = int(round(RATE * T))
     h = T / n
@@ -76,7 +77,7 @@ def make_inertial_stream(rng: np.random.Generator, steps: int, accel_bias=(0.06,
         for i in range(n):
             ti = t + (i + 1) * h
             gz = w[i] + gyro_bias + (GYRO_DENSITY / math.sqrt(h) * rng.standard_normal() if noise else 0.0)
-            am = acc_body[i] + ba + (ACCEL_DENSITY / math.sqrt(h) * rng.standard_normal(2) if noise else 0.0)
+            am = (1.0 + np.asarray(accel_scale)) * acc_body[i] + ba + (ACCEL_DENSITY / math.sqrt(h) * rng.standard_normal(2) if noise else 0.0)
             out.calls.append(("add_imu", (ti, float(gz), (float(am[0]), float(am[1])) if accel else None)))
         pose = se2.compose(pose, np.array([dp[0], dp[1], dyaw_true]))
         t1 = t + T

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from fusion import Backend, Estimator, EstimatorConfig, metrics
+from fusion import Backend, Estimator, EstimatorConfig, metrics, se2
 from fusion.inertial import AccelBuffer, preintegrate
 
 from .inertial_scenarios import ACCEL_DENSITY, FORWARD, GYRO_DENSITY, LEFT, RATE, feed, make_inertial_stream
@@ -119,6 +119,9 @@ def test_nees_with_velocity_and_accelerometer_bias_inside_chi2_band(backend, run
     nees = np.zeros((runs, steps))
     bias_nees = []
     for r in range(runs):
+        # The accelerometer alone cannot tell a scale-factor error from a shorter move: only
+        # odometry calibrates it (test_scale_factor_is_learned_against_odometry), so without
+        # odometry it is taken as known, and here it is 0.
         s = make_inertial_stream(np.random.default_rng(100 + r), steps, accel_bias=BIAS)
         est = make(backend, gate_quantile=None)
         k = 0
@@ -139,6 +142,75 @@ def test_nees_with_velocity_and_accelerometer_bias_inside_chi2_band(backend, run
 
 
 # -- out of order -----------------------------------------------------------------------------------
+def with_odometry(rng: np.random.Generator, s, sigma: float) -> list:
+    """`s.calls` with a VO increment of each step's true motion (noise `sigma` m, sigma / 2 rad,
+    as its covariance says) just before the step's closing zero-velocity update."""
+    poses = [np.zeros(3)] + s.truth
+    out, k = [], 0
+    for c in s.calls:
+        if c[0] == "add_stationary" and c[1][-1] > 0:
+            inc = se2.between(poses[k], poses[k + 1])
+            std = np.array([sigma, sigma, 0.5 * sigma])
+            out.append(("add_odometry", (s.stamps[k] - 1.0, s.stamps[k], inc + std * rng.standard_normal(3),
+                                         np.diag(std ** 2), "vo")))
+            k += 1
+        out.append(c)
+    return out
+
+
+@pytest.mark.parametrize("backend,runs", [("ekf", 30), ("isam2", 8), ("fixed_lag", 8)])
+def test_scale_factor_is_learned_against_odometry(backend, runs):
+    """Scale-factor errors drawn from the estimator's prior (5 % per axis), VO of 2 cm per step: the
+    pose NEES stays in its band, and the forward scale, which the FORWARD moves observe, is
+    learned to about 2 % in 40 steps, consistently (its NEES near 1); the lateral one, never
+    excited by a differential-drive base, keeps its prior."""
+    steps, sigma_s = 40, EstimatorConfig().accel_scale_sigma
+    nees = np.zeros((runs, steps))
+    scale_nees, sd = [], []
+    for r in range(runs):
+        rng = np.random.default_rng(500 + r)
+        scale = sigma_s * rng.standard_normal(2)
+        s = make_inertial_stream(rng, steps, accel_bias=BIAS, accel_scale=scale)
+        est = make(backend, gate_quantile=None)
+        k = 0
+        for name, args in with_odometry(rng, s, 0.02):
+            getattr(est, name)(*args)
+            if name == "add_stationary" and k < steps and abs(args[-1] - s.stamps[k]) < 1e-9:
+                st = est.state()
+                nees[r, k] = metrics.nees(metrics.pose_error(st.pose, s.truth[k]), st.cov)
+                k += 1
+        scale_nees.append((st.accel_scale[0] - scale[0]) ** 2 / st.accel_scale_cov[0, 0])
+        sd.append(np.sqrt(np.diag(st.accel_scale_cov)))
+    lo, hi = metrics.chi2_band(3, runs)
+    per_step = nees.mean(axis=0)
+    assert np.mean((per_step > lo) & (per_step < hi)) >= 0.8
+    sd = np.mean(sd, axis=0)
+    assert 0.01 < sd[0] < 0.03 and sd[1] == pytest.approx(sigma_s, rel=0.1)
+    lo1, hi1 = metrics.chi2_band(1, runs)
+    assert lo1 < np.mean(scale_nees) < hi1 * 1.3
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_wheels_do_not_calibrate_the_scale(backend):
+    """Wheels that read 10 % long (a tyre-radius error) against a true accelerometer: were they a
+    scale reference, the accelerometer's scale would be learned as -9 %; it stays at its prior."""
+    s = make_inertial_stream(np.random.default_rng(21), 30, accel_bias=BIAS, actions=[FORWARD] * 30)
+    poses = [np.zeros(3)] + s.truth
+    calls, k = [], 0
+    for c in s.calls:
+        if c[0] == "add_stationary" and c[1][-1] > 0:
+            inc = se2.between(poses[k], poses[k + 1])
+            calls.append(("add_wheel", (s.stamps[k] - 1.0, s.stamps[k], 1.1 * float(np.hypot(inc[0], inc[1])),
+                                        float(inc[2]))))
+            k += 1
+        calls.append(c)
+    est = make(backend)
+    feed(est, calls)
+    st = est.state()
+    np.testing.assert_allclose(st.accel_scale, [0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.diag(st.accel_scale_cov)), EstimatorConfig().accel_scale_sigma, rtol=1e-6)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_late_and_shuffled_accelerations_equal_in_order(backend):
     s = make_inertial_stream(np.random.default_rng(11), 8, accel_bias=BIAS)
