@@ -65,15 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
                          "far off), none keeps the pair-level covariance. Default auto: depth_fit when fused "
-                         "also fuses the accelerometer (S 0.99 -> 0.98 on the 100 val episodes, its covariance "
-                         "within 2 sigma on >= 90 %% of steps per axis instead of 86-90 %%), else none "
+                         "also fuses the accelerometer (S 1.00 -> 0.99 on the 100 val episodes, SPL 0.745 -> 0.746), else none "
                          "(without the accelerometer the floors cost S 0.95 -> 0.89)")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
-                            "every action boundary (default: on for wheel_imu and for fused with the "
-                            "refinement, where it helps; off for fused --no-refine, where its bias "
-                            "outweighs the plain VOT; the other modes ignore it)")
+                            "every action boundary (the default: S 0.22 -> 0.46 for wheel_imu, 0.66 -> 0.78 "
+                            "for fused --no-refine, 0.95 -> 1.00 for fused on the 100 val episodes; the "
+                            "other modes ignore it)")
     accel.add_argument("--no-accel", dest="accel", action="store_false",
                        help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -171,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.accel is not None:
             return args.accel
         # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.22 ->
-        # 0.46, fused+refine 0.95 -> 0.99, but plain fused 0.66 -> 0.50.
-        return mode is LocalizationMode.WHEEL_IMU or not args.no_refine
+        # 0.46, fused 0.66 -> 0.78, fused+refine 0.95 -> 1.00 (with its scale-factor state).
+        return True
 
     def floors(mode: LocalizationMode) -> str:
         if mode is not LocalizationMode.FUSED or args.no_refine:
@@ -180,8 +179,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.refine_floors != "auto":
             return args.refine_floors
         # Measured on the 100 fixed val episodes (README, "Fused with the geometric refinement"):
-        # with the accelerometer the depth-fit floors cost one episode (S 0.99 -> 0.98) for a
-        # covariance inside 2 sigma on >= 90 % of steps per axis; without it they cost 0.95 -> 0.89.
+        # with the accelerometer the depth-fit floors cost one episode (S 1.00 -> 0.99, SPL 0.745 ->
+        # 0.746) for a more honest covariance; without it they cost 0.95 -> 0.89.
         return "depth_fit" if uses_accel(mode) else "none"
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,

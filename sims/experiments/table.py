@@ -87,7 +87,7 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     and fused+refine x {nothing, RGB, depth dropped}; the action token alone (vo (inv) with all
     vision dropped: the paper's "blind + act"); then vo and fused per ablation model; then
     wheel_imu, fused and fused+refine with the accelerometer (wheel_imu+accel is also fused+accel
-    with all vision dropped); last fused+refine with the depth-fit floors, without and with the
+    with all vision dropped), fused+refine+accel with RGB or depth dropped; last fused+refine with the depth-fit floors, without and with the
     accelerometer.
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
@@ -107,6 +107,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     if "inv" in models:
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=refine, accel=True)
                     for refine in (False, True))
+        # What the default system (sims/run.py's fused) does when a modality is missing.
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True)
+                    for drop in VISION_DROPS[1:])
         # The refinement with the depth-fit floors on its covariance (opt-in in the localizer).
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=True, accel=accel,
                                   floors=RefineFloors.DEPTH_FIT) for accel in (False, True))

@@ -18,18 +18,20 @@ ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 def test_default_rows_cover_the_table():
     names = [r.name for r in default_rows()]
     assert names[:3] == ["oracle", "blind", "wheel_imu"]
-    assert len(names) == 33 and len(set(names)) == 33
+    assert len(names) == 35 and len(set(names)) == 35
     assert "vo (noinv) - depth" in names and "fused (inv)" in names and "fused+refine (noinv) - rgb" in names
     # The paper's claims: the action token alone, then vo and fused per ablation model.
     assert names[21:28] == ["vo (inv) - depth+rgb", "vo (noact)", "fused (noact)", "vo (depth)",
                             "fused (depth)", "vo (rgb)", "fused (rgb)"]
-    # The accelerometer: wheel_imu (= fused with all vision gone), fused and fused+refine.
-    assert names[28:31] == ["wheel_imu+accel", "fused+accel (inv)", "fused+refine+accel (inv)"]
+    # The accelerometer: wheel_imu (= fused with all vision gone), fused and fused+refine, the
+    # latter with RGB or depth dropped too.
+    assert names[28:33] == ["wheel_imu+accel", "fused+accel (inv)", "fused+refine+accel (inv)",
+                            "fused+refine+accel (inv) - rgb", "fused+refine+accel (inv) - depth"]
     # The refinement with the depth-fit floors (RefineFloors.DEPTH_FIT), without and with the accelerometer.
-    assert names[31:] == ["fused+refine+depthfit (inv)", "fused+refine+accel+depthfit (inv)"]
+    assert names[33:] == ["fused+refine+depthfit (inv)", "fused+refine+accel+depthfit (inv)"]
     assert [r.floors.value for r in default_rows()].count("depth_fit") == 2
-    assert [r.accel for r in default_rows()].count(True) == 4
-    assert [r.name for r in default_rows(("inv",))][-6] == "vo (inv) - depth+rgb"
+    assert [r.accel for r in default_rows()].count(True) == 6
+    assert [r.name for r in default_rows(("inv",))][-8] == "vo (inv) - depth+rgb"
     assert [r.name for r in default_rows(("noinv", "rgb"))][-3:] == ["vo (rgb)", "fused (rgb)",
                                                                      "wheel_imu+accel"]
     assert [r.refine for r in default_rows(("inv",)) if r.name.startswith("fused") and not r.accel] == [False] * 3 + [True] * 4

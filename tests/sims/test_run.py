@@ -152,11 +152,12 @@ def test_oracle_reaches_the_goal_in_real_scenes():
             assert 0.3 < r.metrics.spl <= 1.0
 
 
-def test_accel_is_off_by_default_for_plain_fused(tmp_path):
-    """fused without the refinement keeps gyro and wheels only unless --accel asks (its biased
-    accelerometer outweighs the plain VOT); with the refinement it fuses the accelerometer."""
+def test_accel_is_on_by_default_for_fused(tmp_path):
+    """fused fuses the accelerometer by default, with and without the refinement (its scale-factor
+    state keeps the pitch leak out: plain fused 0.66 -> 0.78 on the val episodes); --no-accel
+    leaves gyro and wheels only."""
     common = ["--episodes", "1", "--max-steps", "5", "--localization", "fused", "--no-plots"]
-    for extra, expected in [(["--no-refine"], False), (["--no-refine", "--accel"], True), ([], True)]:
+    for extra, expected in [(["--no-refine"], True), (["--no-refine", "--no-accel"], False), ([], True)]:
         out = tmp_path / ("run" + "".join(extra))
         assert run_cli.main(common + extra + ["--out", str(out)]) == 0
         [row] = json.loads((out / "results.json").read_text())["episodes_detail"]
