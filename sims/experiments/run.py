@@ -64,9 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fused: extra covariance on each refined step (sims.localization.refined."
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
-                         "far off), none keeps the pair-level covariance. Default auto: depth_fit when fused "
-                         "also fuses the accelerometer (S 1.00 -> 0.99 on the 100 val episodes, SPL 0.745 -> 0.746), else none "
-                         "(without the accelerometer the floors cost S 0.95 -> 0.89)")
+                         "far off), none keeps the pair-level covariance. Default auto, which is none: with "
+                         "the accelerometer's scale-factor state fused+refine+accel is honest without floors "
+                         "(30 val episodes: averaged NEES in its band on 87 %% of steps, each axis within 2 "
+                         "sigma on >= 92 %%; the depth-fit floors make it conservative, NEES 2.3, and cost "
+                         "S 1.00 -> 0.99 on 100), and without the accelerometer they cost S 0.95 -> 0.89")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -178,10 +180,12 @@ def main(argv: list[str] | None = None) -> int:
             return "none"
         if args.refine_floors != "auto":
             return args.refine_floors
-        # Measured on the 100 fixed val episodes (README, "Fused with the geometric refinement"):
-        # with the accelerometer the depth-fit floors cost one episode (S 1.00 -> 0.99, SPL 0.745 ->
-        # 0.746) for a more honest covariance; without it they cost 0.95 -> 0.89.
-        return "depth_fit" if uses_accel(mode) else "none"
+        # Measured (README, "Fused with the geometric refinement"): with the accelerometer and its
+        # scale-factor state the refined steps' own covariance is honest in the loop (averaged
+        # NEES in band on 87 % of steps on 30 val episodes) and the depth-fit floors only make it
+        # conservative (NEES 2.3) for one episode less (S 1.00 -> 0.99 on 100); without the
+        # accelerometer they cost S 0.95 -> 0.89.
+        return "none"
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
                                            accel=uses_accel(mode),

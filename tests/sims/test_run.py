@@ -76,13 +76,14 @@ def test_refine_floors_reach_the_fused_localizer(tmp_path):
     assert none["oracle"] == fit["oracle"]
     assert fit["fused"]["health"]["refine"]["accepted"] >= 1
     assert fit["fused"]["ate"] != none["fused"]["ate"]
-    # The default (auto) is depth_fit where fused also fuses the accelerometer, none without it.
+    # The default (auto) is none, with the accelerometer too (its scale-factor state keeps the
+    # refined steps' own covariance honest in the loop).
     accel = ["--episodes", "1", "--max-steps", "6", "--localization", "fused", "--no-plots", "--accel"]
     for name, extra in (("auto", []), ("explicit", ["--refine-floors", "depth_fit"]), ("off", ["--refine-floors", "none"])):
         assert run_cli.main(accel + extra + ["--out", str(tmp_path / name)]) == 0
     ate = {d: json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]["ate"]
            for d in ("auto", "explicit", "off")}
-    assert ate["auto"] == ate["explicit"] != ate["off"]
+    assert ate["auto"] == ate["off"] != ate["explicit"]
 
 
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
