@@ -1,7 +1,8 @@
 """End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF,
-with each VOT increment refined by dense RGB-D alignment (`fused+refine`, the default) and without
-(`fused`), and with the raw VOT (`vo`), against the same episode with oracle localization, all in
-the same run.
+with each VOT increment refined by dense RGB-D alignment and the accelerometer fused
+(`fused+refine+accel`, what `sims/run.py` runs), with the refinement alone (`fused+refine`) and
+without (`fused`), and with the raw VOT (`vo`), against the same episode with oracle
+localization, all in the same run.
 
 Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
 
@@ -33,6 +34,7 @@ from sims.localization import LocalizationMode, LocalizerSpec
 from sims.nav.policy import PolicyConfig
 
 MODES = {"oracle": LocalizerSpec(LocalizationMode.ORACLE),
+         "fused+refine+accel": LocalizerSpec(LocalizationMode.FUSED, accel=True),  # sims/run.py's fused
          "fused+refine": LocalizerSpec(LocalizationMode.FUSED),
          "fused": LocalizerSpec(LocalizationMode.FUSED, refine=False),
          "vo": LocalizerSpec(LocalizationMode.VO)}
@@ -73,10 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
           f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
-    print(f"{'mode':13s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
+    print(f"{'mode':18s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
     for name in MODES:
         t = statistics.median(times[name])
-        print(f"{name:13s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
+        print(f"{name:18s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
     return 0
 
 
