@@ -363,10 +363,7 @@ class EkfEngine:
         # included, which the innovation also holds, and every update would grow the scale by
         # the squared noise (a robot that stood, its pose pinned, would still learn a scale).
         # At the state's motion (the odometry's, where odometry covers the interval) it is not.
-        Rt = R0.T
-        wp, wv = Rt @ (p1 - p0 - v0 * m.dt), Rt @ (v1 - v0)
-        J["scale"] = (np.array([[wp[0], 0.0], [0.0, wp[1]], [wv[0], 0.0], [0.0, wv[1]]]) if scale_ref
-                      else np.zeros((4, 2)))
+        J["scale"] = inertial.scale_jacobian(m, p0, yaw0, v0, p1, v1) if scale_ref else np.zeros((4, 2))
         H = np.zeros((4, self.dim))
         H[:, c:c + 2] = J["p0"]
         H[:, c + 2:c + 3] = J["yaw0"]

@@ -29,7 +29,7 @@ from scipy.stats import chi2
 
 from . import se2
 from .config import Backend, EstimatorConfig, LatePolicy
-from .ekf import EkfEngine, Innovation
+from .ekf import ACCEL_BIAS, ACCEL_SCALE, VEL, EkfEngine, Innovation
 from .gyro import GyroBuffer
 from .inertial_estimator import ACCEL_SOURCE, InertialMixin
 from .inertial import AccelBuffer
@@ -67,6 +67,7 @@ class Estimator(InertialMixin):
 
             self._graph = GraphBackend(self.config)
         self._ready = False
+        self._batch_depth = 0  # nesting of batch() blocks; a reset inside one stays in it
         self.reset()
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -97,7 +98,6 @@ class Estimator(InertialMixin):
         self._accel = AccelBuffer()
         self._accel_result: dict[float, Innovation] = {}  # node stamp -> accelerometer update of its interval
         self._accel_interval: dict = {}  # node stamp -> its interval's preintegrated accelerations
-        self._scale_ref: dict[float, bool] = {}  # node stamp -> whether its interval calibrates the accel scale
         self._inertial = False  # velocity and accelerometer bias in the state (first accel or ZUPT)
         self._seq = 0
         self._newest = t
@@ -108,7 +108,6 @@ class Estimator(InertialMixin):
         self._widen: dict[float, tuple[float, float]] = {}  # node stamp -> pose variance added (gate recovery)
         self._recovered_at: dict[str, float] = {}  # source -> node of its last gate recovery
         self._recoveries: list[Recovery] = []
-        self._batch_depth = getattr(self, "_batch_depth", 0)  # a reset inside batch() stays in it
         self._pending: float | None = None  # inside batch(): the oldest node stamp still to process
         self._ekf.reset(pose, cov, self.config.gyro_bias_sigma ** 2)
         self._prior = self._ekf.snapshot()
@@ -337,8 +336,8 @@ class Estimator(InertialMixin):
             x, P, _ = snap
             pose, cov, b, bv = x[0:3].copy(), P[0:3, 0:3].copy(), float(x[3]), float(P[3, 3])
             if self._inertial:
-                return State(stamp, pose, cov, b, bv, x[4:6].copy(), P[4:6, 4:6].copy(), x[6:8].copy(),
-                             P[6:8, 6:8].copy(), x[8:10].copy(), P[8:10, 8:10].copy())
+                return State(stamp, pose, cov, b, bv, x[VEL].copy(), P[VEL, VEL].copy(), x[ACCEL_BIAS].copy(),
+                             P[ACCEL_BIAS, ACCEL_BIAS].copy(), x[ACCEL_SCALE].copy(), P[ACCEL_SCALE, ACCEL_SCALE].copy())
         return State(stamp, pose, cov, b, bv)
 
     def goal(self) -> GoalEstimate:
@@ -696,7 +695,7 @@ class Estimator(InertialMixin):
         """Restore the state after node i-1 and apply nodes i.. again (node 0: the reset prior);
         inside batch(), only remember to."""
         if self._batch_depth:
-            self._defer(self._nodes[max(i, 0)])
+            self._defer(self._nodes[i])
         else:
             self._replay_now(i)
 
@@ -767,7 +766,6 @@ class Estimator(InertialMixin):
                 self._archived[ACCEL_SOURCE].count(inn.accepted)
             if t != base:
                 self._accel_interval.pop(t, None)
-                self._scale_ref.pop(t, None)
             for ev in self._at_node.pop(t, []):
                 self._archived[ev.source].count(ev.accepted)
         self._at_node[base] = []

@@ -41,7 +41,7 @@ import numpy as np
 
 from .gyro import GyroBuffer
 
-__all__ = ["AccelBuffer", "AccelInterval", "preintegrate", "predict", "jacobians"]
+__all__ = ["AccelBuffer", "AccelInterval", "preintegrate", "predict", "jacobians", "scale_jacobian"]
 
 
 @dataclass(frozen=True)
@@ -186,5 +186,18 @@ def jacobians(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1:
         "p1": np.vstack([GRt, Z]),
         "v1": np.vstack([Z, GRt]),
         "ba": np.vstack([m.Bp, m.Bv]),
-        "scale": np.vstack([np.diag(wp), np.diag(wv)]),
+        "scale": scale_jacobian(m, p0, yaw0, v0, p1, v1),
     }
+
+
+def scale_jacobian(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: np.ndarray,
+                   v1: np.ndarray) -> np.ndarray:
+    """d h / d scale (4 x 2): diag(w) for w = R(yaw0)^T (p1 - p0 - v0 T) and R(yaw0)^T (v1 - v0)."""
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    dx, dw = p1 - p0 - v0 * m.dt, v1 - v0
+    out = np.zeros((4, 2))
+    out[0, 0] = c * dx[0] + s * dx[1]
+    out[1, 1] = -s * dx[0] + c * dx[1]
+    out[2, 0] = c * dw[0] + s * dw[1]
+    out[3, 1] = -s * dw[0] + c * dw[1]
+    return out

@@ -9,13 +9,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from .ekf import EkfEngine
+from .ekf import ACCEL_BIAS, ACCEL_SCALE, VEL, EkfEngine
 from .measurements import Absolute, Kind, NodeGroup, Relative
 from .validation import check_stamp
 
 __all__ = ["ACCEL_SOURCE", "InertialMixin"]
 
 ACCEL_SOURCE = "accel"  # health() name of the preintegrated accelerations
+
+
+def _calibrates_scale(cover) -> bool:
+    """Whether an interval whose motion prior follows `cover` calibrates the accelerometer's
+    scale-factor error: only odometry does (see `InertialMixin._accel_update`)."""
+    return cover is not None and cover.kind == Kind.ODOMETRY
 
 
 class InertialMixin:
@@ -72,10 +78,9 @@ class InertialMixin:
         action prior) calibrates the accelerometer's scale-factor error."""
         self._accel_result.pop(t, None)
         self._accel_interval.pop(t, None)
-        self._scale_ref[t] = cover is not None and cover.kind == Kind.ODOMETRY
         if accel is None:
             return
-        inn = self._ekf.update_accel(t_prev, accel, self._threshold(ACCEL_SOURCE, 4), self._scale_ref[t])
+        inn = self._ekf.update_accel(t_prev, accel, self._threshold(ACCEL_SOURCE, 4), _calibrates_scale(cover))
         self._accel_result[t] = inn
         self._accel_interval[t] = accel
         self._last_nis[ACCEL_SOURCE] = inn.nis
@@ -85,6 +90,6 @@ class InertialMixin:
         x = self._ekf.kf.x
         inn = self._accel_result.get(group.t) if group.t_prev is not None else None
         accel = self._accel_interval[group.t] if inn is not None and inn.accepted else None
-        fixed = None if self._scale_ref.get(group.t, False) else x[8:10].copy()
-        return replace(group, velocity=x[4:6].copy(), accel_bias=x[6:8].copy(), accel_segment=aseg,
+        fixed = None if _calibrates_scale(self._prior_cover.get(group.t)) else x[ACCEL_SCALE].copy()
+        return replace(group, velocity=x[VEL].copy(), accel_bias=x[ACCEL_BIAS].copy(), accel_segment=aseg,
                        prev_accel_segment=aseg_prev, accel=accel, fixed_scale=fixed)

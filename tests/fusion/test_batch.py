@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fusion import Backend, Estimator, EstimatorConfig
+from fusion import Backend, Estimator, EstimatorConfig, se2
 
 from .inertial_scenarios import ACCEL_DENSITY, GYRO_DENSITY, feed, make_inertial_stream
 from .scenarios import shuffle_in_blocks
@@ -37,7 +37,6 @@ def stepped_calls(seed: int, steps: int, accel: bool = True) -> list[list]:
     for k, t1 in enumerate(s.stamps):
         imu = [c for c in s.calls if c[0] == "add_imu" and t0 < c[1][0] <= t1 + 1e-9]
         zupt = [c for c in s.calls if c[0] == "add_stationary" and c[1][-1] == t1]
-        from fusion import se2
         inc = se2.between(poses[k], poses[k + 1])
         vo = ("add_odometry", (t0, t1, inc + VO_SIGMA * rng.standard_normal(3), np.eye(3) * VO_SIGMA ** 2, "vo"))
         wheel = ("add_wheel", (t0, t1, float(np.hypot(inc[0], inc[1])), float(inc[2])))
@@ -93,7 +92,7 @@ def test_batched_steps_equal_one_call_at_a_time(backend, accel):
     assert_same(single, batched, exact=backend == "ekf")
     assert_same(single, samples, exact=backend == "ekf")
     assert single.nodes == batched.nodes == samples.nodes
-    # 12 steps of VO 1 cm: the estimate is where the robot is, to a few centimetres.
+    # Every one of the 12 steps was processed: the newest node is the last step's end.
     assert single.state().t == pytest.approx(12.0)
 
 
