@@ -309,12 +309,15 @@ class VOT(nn.Module):
         for m, v in (("imu", imu), ("wheel", wheel)):
             if v is not None and m in self.config.modalities:
                 batch[m] = torch.as_tensor(np.asarray(v, dtype=np.float32))[None]
+        # Switching modes walks every submodule; an eval-mode model (the usual case) skips it.
         was_training = self.training
-        self.eval()
+        if was_training:
+            self.eval()
         try:
             out = self(batch, allow_action_only=True)
         finally:
-            self.train(was_training)
+            if was_training:
+                self.train()
         return out.mean[0].double().cpu().numpy(), out.cov[0].double().cpu().numpy()
 
     def num_parameters(self) -> int:

@@ -41,12 +41,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from fusion import se2
+from vo_model import planar_kernels
 
 __all__ = [
     "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
@@ -70,6 +70,9 @@ MODES = ("rgbd", "rgb", "depth")
 # the navigation loop such results are far off several times more often
 # (sims.localization.refined.depth_at_floor).
 DEPTH_SIGMA_FLOOR = 1e-3
+# Relative depth spread across a bilinear quad above which the depth is read at the nearest
+# pixel instead (a blend of two surfaces is a depth that exists nowhere).
+_DEPTH_REL_EDGE = 0.03
 
 
 def require_cv2():
@@ -200,23 +203,6 @@ def camera_to_se2(transform: np.ndarray, mount_height: float = 0.88) -> tuple[np
     return np.array([tb[0, 3], tb[1, 3], se2.wrap_angle(yaw)]), {"dz": float(tb[2, 3]), "tilt": tilt}
 
 
-def _affine(x: np.ndarray, m: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-    """Rows of `x` (N, 3) mapped by m (3x3) and then shifted by t: x m^T + t. Written out per
-    column because a BLAS matmul with an inner size of 3 costs more in thread start-up than the
-    arithmetic on a shared machine."""
-    out = np.empty_like(x, dtype=np.float64)
-    for i in range(3):
-        out[:, i] = x[:, 0] * m[i, 0] + x[:, 1] * m[i, 1] + x[:, 2] * m[i, 2]
-        if t is not None:
-            out[:, i] += t[i]
-    return out
-
-
-def _gram(j: np.ndarray) -> np.ndarray:
-    """j^T j for j (N, 3), without BLAS (see `_affine`)."""
-    return np.einsum("ni,nj->ij", j, j)
-
-
 def _inv(t: np.ndarray) -> np.ndarray:
     out = np.eye(4)
     r = t[:3, :3]
@@ -228,31 +214,6 @@ def _inv(t: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Pre-warp of frame t+1 by the start guess
 # --------------------------------------------------------------------------------------------
-
-def _transfer(x0: np.ndarray, inc: np.ndarray, k: PinholeIntrinsics, mount_height: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Points `x0` (N, 3) of camera t moved into camera t+1 for the planar increment `inc`, and
-    their pixels there. Returns (x1 (N, 3), pixels (N, 2), d pixels / d increment (N, 2, 3),
-    in front (N,) bool). The derivatives are analytic: in the body frame a point moves as
-    B1 = Rz(dyaw)^T (B0 - (dx, dy, 0)), so dB1/d(dx, dy) = -Rz^T and dB1/d(dyaw) = (B1_y, -B1_x)."""
-    c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
-    # camera -> body: B = (z, -x, -y + h); only the planar part moves.
-    qx, qy = x0[:, 2] - float(inc[0]), -x0[:, 0] - float(inc[1])
-    b1x, b1y = c * qx + s * qy, -s * qx + c * qy
-    x1 = np.stack([-b1y, x0[:, 1], b1x], 1)  # body -> camera: (-B_y, -(B_z - h), B_x)
-    db = np.empty((len(x0), 2, 3))  # d(B1x, B1y) / d(dx, dy, dyaw)
-    db[:, 0, 0], db[:, 0, 1], db[:, 0, 2] = -c, -s, b1y
-    db[:, 1, 0], db[:, 1, 1], db[:, 1, 2] = s, -c, -b1x
-    dxc, dzc = -db[:, 1], db[:, 0]  # d(camera x), d(camera z); camera y does not move
-    z = x1[:, 2]
-    front = z > 1e-3
-    zs = np.where(front, z, 1.0)
-    pix = np.stack([k.fx * x1[:, 0] / zs + k.cx, k.fy * x1[:, 1] / zs + k.cy], 1)
-    jp = np.empty((len(x0), 2, 3))
-    jp[:, 0] = k.fx * (dxc - (x1[:, 0] / zs)[:, None] * dzc) / zs[:, None]
-    jp[:, 1] = -k.fy * (x1[:, 1] / zs ** 2)[:, None] * dzc
-    return x1, pix, jp, front
-
 
 def _back_project(depth: np.ndarray, k: PinholeIntrinsics, stride: int, min_depth: float,
                   max_depth: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -266,61 +227,18 @@ def _back_project(depth: np.ndarray, k: PinholeIntrinsics, stride: int, min_dept
     return vv, uu, np.stack([(uu - k.cx) / k.fx * z, (vv - k.cy) / k.fy * z, z], 1)
 
 
-class _DepthSampler:
-    """Depth of one frame at sub-pixel points: bilinear where the four neighbours are valid and
-    lie on one surface (spread within `rel_edge` of the depth), the nearest pixel across an edge
-    (a blend of two surfaces is a depth that exists nowhere), 0 where there is no valid reading or
-    the point is outside the image."""
-
-    def __init__(self, depth: np.ndarray, rel_edge: float = 0.03) -> None:
-        cv2 = require_cv2()
-        self.depth = np.ascontiguousarray(depth, dtype=np.float32)
-        self.rel_edge = rel_edge
-        # With anchor (0, 0), a 2x2 min/max filter at (x, y) covers the bilinear quad of any
-        # point in [x, x+1) x [y, y+1); the maps are read at the quad's corner.
-        kernel = np.ones((2, 2), np.uint8)
-        padded = cv2.copyMakeBorder(self.depth, 0, 1, 0, 1, cv2.BORDER_CONSTANT, value=0.0)
-        self.qmin = cv2.erode(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
-                              borderValue=0.0)[:-1, :-1]
-        self.qmax = cv2.dilate(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
-                               borderValue=0.0)[:-1, :-1]
-
-    def __call__(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        cv2 = require_cv2()
-        h, w = self.depth.shape
-        inside = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
-        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
-        bil = _sample(self.depth, px, py, cv2.INTER_LINEAR)
-        near = _sample(self.depth, px, py, cv2.INTER_NEAREST)
-        cx, cy = np.floor(px), np.floor(py)
-        lo = _sample(self.qmin, cx, cy, cv2.INTER_NEAREST)
-        hi = _sample(self.qmax, cx, cy, cv2.INTER_NEAREST)
-        smooth = (lo > 0) & (hi - lo <= self.rel_edge * lo)
-        return np.where(inside, np.where(smooth, bil, near), 0.0).astype(np.float64)
-
-
-def _sample(image: np.ndarray, px: np.ndarray, py: np.ndarray, interpolation: int) -> np.ndarray:
-    """`image` (float32, one channel) at the points (px, py) by cv2.remap; points outside read 0.
-    The points are laid out as rows of 4096 since remap refuses maps wider than 32767."""
+def _quad_extrema(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel (x, y), the min and max depth of the bilinear quad [x, x+1] x [y, y+1] (pixels
+    outside the image count as 0): the depth samplers of `vo_model.planar_kernels` read depth
+    bilinearly only where the quad lies on one surface."""
     cv2 = require_cv2()
-    n = len(px)
-    cols = 4096
-    rows = max(1, -(-n // cols))
-    mx = np.full(rows * cols, -10.0, np.float32)
-    my = np.full(rows * cols, -10.0, np.float32)
-    mx[:n], my[:n] = px, py
-    out = cv2.remap(image, mx.reshape(rows, cols), my.reshape(rows, cols), interpolation,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    return out.ravel()[:n]
-
-
-@lru_cache(maxsize=8)
-def _rays(k: PinholeIntrinsics) -> np.ndarray:
-    """(H * W, 3) ray directions K^-1 (u, v, 1) of every pixel, row-major."""
-    v, u = np.mgrid[0:k.height, 0:k.width]
-    rays = np.stack([(u.ravel() - k.cx) / k.fx, (v.ravel() - k.cy) / k.fy, np.ones(u.size)], 1)
-    rays.setflags(write=False)
-    return rays
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    # With anchor (0, 0), a 2x2 min/max filter at (x, y) covers the quad at corner (x, y).
+    kernel = np.ones((2, 2), np.uint8)
+    padded = cv2.copyMakeBorder(d, 0, 1, 0, 1, cv2.BORDER_CONSTANT, value=0.0)
+    qmin = cv2.erode(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+    qmax = cv2.dilate(padded, kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
+    return np.ascontiguousarray(qmin[:-1, :-1]), np.ascontiguousarray(qmax[:-1, :-1])
 
 
 def reproject_frame(gray: np.ndarray, depth: np.ndarray, transform: np.ndarray,
@@ -346,50 +264,15 @@ def reproject_frame(gray: np.ndarray, depth: np.ndarray, transform: np.ndarray,
     h, w = depth.shape
     if (h, w) != (k.height, k.width):
         raise ValueError(f"depth: shape {depth.shape} does not match the intrinsics {k.width}x{k.height}")
-    r, t = np.asarray(transform[:3, :3], float), np.asarray(transform[:3, 3], float)
-    rays = _rays(k)
-    flat = depth.ravel().astype(np.float64)
-    # 1. z-buffer splat of t+1's points into V at rounded pixels.
-    src = np.flatnonzero(flat > 0)
-    xv = _affine(rays[src] * flat[src, None], r, t)
-    zv = xv[:, 2]
-    front = zv > 1e-3
-    xv, zv = xv[front], zv[front]
-    ui = np.rint(k.fx * xv[:, 0] / zv + k.cx).astype(np.int64)
-    vi = np.rint(k.fy * xv[:, 1] / zv + k.cy).astype(np.int64)
-    inb = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    zbuf = np.full(h * w, np.inf)
-    np.minimum.at(zbuf, vi[inb] * w + ui[inb], zv[inb])
-    # 2. Fixed-point refinement of each covered target pixel's depth.
-    tgt = np.flatnonzero(np.isfinite(zbuf))
-    ray = rays[tgt]
-    z_splat = zbuf[tgt]
-    z = z_splat.copy()
-    sample = _DepthSampler(depth)
-    p1u = p1v = np.zeros(0)
-    for _ in range(max(1, iterations)):
-        x1 = _affine(ray * z[:, None] - t, r.T)  # R^T (X_v - t): the point in camera t+1
-        zz = np.where(x1[:, 2] > 1e-3, x1[:, 2], np.nan)
-        p1u = k.fx * x1[:, 0] / zz + k.cx
-        p1v = k.fy * x1[:, 1] / zz + k.cy
-        p1u, p1v = np.nan_to_num(p1u, nan=-10.0), np.nan_to_num(p1v, nan=-10.0)
-        d1 = sample(p1u, p1v)
-        z = np.where(d1 > 0, d1 * ((p1u - k.cx) / k.fx * r[2, 0] + (p1v - k.cy) / k.fy * r[2, 1] + r[2, 2]) + t[2], 0.0)
-    # A target pixel whose refined depth left its splat's surface sits on an occlusion edge.
-    consistent = (z > 1e-3) & (np.abs(z - z_splat) <= 0.02 + 0.02 * z_splat) & (z <= max_depth)
-    depth_v = np.zeros(h * w, np.float32)
-    sel = tgt[consistent]
-    depth_v[sel] = z[consistent]
-    # Every pixel samples at the rotation's homography (exact for the rotation); where the depth
-    # is known, at the surface point's exact position instead.
-    hp = _affine(rays, k.matrix() @ r.T)
-    hz = np.where(np.abs(hp[:, 2]) > 1e-9, hp[:, 2], 1e-9)
-    map_x, map_y = hp[:, 0] / hz, hp[:, 1] / hz
-    map_x[sel], map_y[sel] = p1u[consistent], p1v[consistent]
+    r = np.ascontiguousarray(transform[:3, :3], dtype=np.float64)
+    t = np.ascontiguousarray(transform[:3, 3], dtype=np.float64)
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    qmin, qmax = _quad_extrema(d)
+    map_x, map_y, depth_v = planar_kernels.reproject_maps(d, qmin, qmax, _DEPTH_REL_EDGE, r, t, k.fx, k.fy,
+                                                          k.cx, k.cy, int(iterations), float(max_depth))
     img = np.ascontiguousarray(gray, dtype=np.float32)
-    out = cv2.remap(img, map_x.reshape(h, w).astype(np.float32), map_y.reshape(h, w).astype(np.float32),
-                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out, depth_v.reshape(h, w)
+    out = cv2.remap(img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out, depth_v
 
 
 def floor_depth_prior(intrinsics: PinholeIntrinsics, mount_height: float = 0.88,
@@ -421,119 +304,61 @@ class _Level:
         cv2 = require_cv2()
         self.k = k
         vv, uu, self.x0 = _back_project(depth0, k, stride, min_depth, max_depth)
+        self.x0 = np.ascontiguousarray(self.x0, dtype=np.float64)
         self.gray1 = self.depth1 = None
         self.tex = np.zeros(len(self.x0), bool)
+        self.i0 = np.zeros(len(self.x0))
+        # The kernels take arrays for every input; an absent modality's are 1x1 zeros.
+        none = np.zeros((1, 1), np.float32)
+        self._g1 = self._gx1 = self._gy1 = none
+        self._d1 = self._qmin = self._qmax = self._smooth = self._gxd = self._gyd = none
         if gray0 is not None and gray1 is not None:
             g0 = gray0.astype(np.float32)
             mag = np.hypot(cv2.Sobel(g0, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(g0, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
-            self.tex = mag[vv, uu] >= min_gradient
+            self.tex = np.ascontiguousarray(mag[vv, uu] >= min_gradient)
             self.i0 = g0[vv, uu].astype(np.float64)
             self.gray1 = gray1.astype(np.float32)
-            self.gx1 = cv2.Sobel(self.gray1, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-            self.gy1 = cv2.Sobel(self.gray1, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+            self._g1 = np.ascontiguousarray(self.gray1)
+            self._gx1 = np.ascontiguousarray(cv2.Sobel(self.gray1, cv2.CV_32F, 1, 0, ksize=3) / 8.0)
+            self._gy1 = np.ascontiguousarray(cv2.Sobel(self.gray1, cv2.CV_32F, 0, 1, ksize=3) / 8.0)
         if depth1 is not None:
             d1 = depth1.astype(np.float32)
-            self.depth1 = _DepthSampler(d1)
+            self.depth1 = self._d1 = np.ascontiguousarray(d1)
+            self._qmin, self._qmax = _quad_extrema(d1)
             gy, gx = np.gradient(d1)
-            self.gxd, self.gyd = gx.astype(np.float32), gy.astype(np.float32)
+            self._gxd, self._gyd = np.ascontiguousarray(gx, np.float32), np.ascontiguousarray(gy, np.float32)
             # The central differences are a surface's slope only where the 3x3 neighbourhood
             # is valid and on one surface.
             kernel = np.ones((3, 3), np.uint8)
             lo = cv2.erode(d1, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
             hi = cv2.dilate(d1, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
-            self.smooth = ((lo > 0) & (hi - lo <= 0.05 * lo)).astype(np.float32)
+            self._smooth = ((lo > 0) & (hi - lo <= 0.05 * lo)).astype(np.float32)
 
     def normal_equations(self, inc: np.ndarray, mount_height: float, max_depth_diff: float
                          ) -> dict[str, Any]:
         """Huber-weighted Gauss-Newton terms at `inc`: 'hessian' (3x3, residuals scaled by their
         robust sigma), 'gradient' (3,), 'points' (points landing inside frame t+1),
         'inlier_fraction' (of those with a depth reading, the share within max_depth_diff),
-        'sigma_i' (grey levels), 'sigma_d' (m)."""
-        cv2 = require_cv2()
+        'sigma_i' (grey levels), 'sigma_d' (m), and the points each term used ('sel_d', 'sel_i',
+        (N,) bool) for `robust_cost`. The loops are `vo_model.planar_kernels.planar_terms`."""
         k = self.k
-        out: dict[str, Any] = {"hessian": np.zeros((3, 3)), "gradient": np.zeros(3), "points": 0,
-                               "inlier_fraction": 0.0, "sigma_i": 0.0, "sigma_d": 0.0}
-        if len(self.x0) == 0:
-            return out
-        x1, pix, jp, front = _transfer(self.x0, inc, k, mount_height)
-        px, py = pix[:, 0], pix[:, 1]
-        inside = front & (px >= 0) & (py >= 0) & (px <= k.width - 1) & (py <= k.height - 1)
-        out["points"] = int(inside.sum())
-        if out["points"] < 10:
-            return out
-        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
-        use = inside
-        if self.depth1 is not None:
-            z1 = x1[:, 2]
-            dd = self.depth1(px, py)
-            rd = dd - z1
-            has = inside & (dd > 0)
-            agree = has & (np.abs(rd) <= max_depth_diff)
-            out["inlier_fraction"] = float(agree.sum() / max(1, has.sum()))
-            use = agree
-            sm = agree & (_sample(self.smooth, px, py, cv2.INTER_NEAREST) > 0)
-            if sm.sum() >= 10:
-                n = int(sm.sum())
-                c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
-                # camera z at t+1 is body x: B1x = c (z0 - dx) + s (-x0 - dy)
-                dz1 = np.stack([np.full(n, -c), np.full(n, -s), -x1[sm, 0]], 1)
-                jd = (_sample(self.gxd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 0]
-                      + _sample(self.gyd, px[sm], py[sm], cv2.INTER_LINEAR)[:, None] * jp[sm, 1] - dz1)
-                h, g, sig = _robust_terms(jd, rd[sm], DEPTH_SIGMA_FLOOR)
-                out["hessian"] += h
-                out["gradient"] += g
-                out["sigma_d"] = sig
-                out["sel_d"] = sm
-        if self.gray1 is not None:
-            sel = use & self.tex
-            if sel.sum() >= 10:
-                qx, qy = px[sel], py[sel]
-                ri = _sample(self.gray1, qx, qy, cv2.INTER_LINEAR) - self.i0[sel]
-                ji = (_sample(self.gx1, qx, qy, cv2.INTER_LINEAR)[:, None] * jp[sel, 0]
-                      + _sample(self.gy1, qx, qy, cv2.INTER_LINEAR)[:, None] * jp[sel, 1])
-                h, g, sig = _robust_terms(ji, ri, 0.5)
-                out["hessian"] += h
-                out["gradient"] += g
-                out["sigma_i"] = sig
-                out["sel_i"] = sel
-        return out
+        hess, grad, points, inlier, sig_i, sig_d, sel_d, sel_i = planar_kernels.planar_terms(
+            self.x0, np.asarray(inc, dtype=np.float64), k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height),
+            self.depth1 is not None, self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, self._smooth,
+            self._gxd, self._gyd, float(max_depth_diff), DEPTH_SIGMA_FLOOR,
+            self.gray1 is not None, self._g1, self._gx1, self._gy1, self.i0, self.tex, 0.5)
+        return {"hessian": hess, "gradient": grad, "points": int(points), "inlier_fraction": float(inlier),
+                "sigma_i": float(sig_i), "sigma_d": float(sig_d), "sel_d": sel_d, "sel_i": sel_i}
 
     def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any], mount_height: float) -> float:
         """The Huber cost at `inc` of the points and sigmas that `normal_equations` chose in
         `terms` (a point that leaves the image, or the depth image, costs what a 3-sigma residual
         costs)."""
-        cv2 = require_cv2()
         k = self.k
-        x1, pix, _, front = _transfer(self.x0, inc, k, mount_height)
-        px, py = pix[:, 0], pix[:, 1]
-        inside = front & (px >= 0) & (py >= 0) & (px <= k.width - 1) & (py <= k.height - 1)
-        px, py = np.where(inside, px, -10.0), np.where(inside, py, -10.0)
-        total = 0.0
-        if "sel_d" in terms:
-            sel, sig = terms["sel_d"], terms["sigma_d"]
-            dd = self.depth1(px[sel], py[sel])
-            r = np.where(inside[sel] & (dd > 0), (dd - x1[sel, 2]) / sig, 3.0)
-            total += _huber(r)
-        if "sel_i" in terms:
-            sel, sig = terms["sel_i"], terms["sigma_i"]
-            ri = _sample(self.gray1, px[sel], py[sel], cv2.INTER_LINEAR) - self.i0[sel]
-            r = np.where(inside[sel], ri / sig, 3.0)
-            total += _huber(r)
-        return total
-
-
-def _huber(x: np.ndarray, c: float = 1.345) -> float:
-    a = np.abs(x)
-    return float(np.where(a <= c, 0.5 * a * a, c * a - 0.5 * c * c).sum())
-
-
-def _robust_terms(jac: np.ndarray, res: np.ndarray, sigma_floor: float
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Huber-weighted (k = 1.345 sigma) J^T W J / sigma^2 and J^T W r / sigma^2, with sigma the
-    residuals' robust spread (1.4826 MAD), floored at `sigma_floor`."""
-    sig = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), sigma_floor)
-    w = np.minimum(1.0, 1.345 * sig / np.maximum(np.abs(res), 1e-12)) / sig ** 2
-    return np.einsum("ni,n,nj->ij", jac, w, jac), np.einsum("ni,n->i", jac, w * res), sig
+        return float(planar_kernels.planar_cost(
+            self.x0, np.asarray(inc, dtype=np.float64), k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height),
+            self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, terms["sel_d"], max(terms["sigma_d"], 1e-12),
+            self._g1, self.i0, terms["sel_i"], max(terms["sigma_i"], 1e-12)))
 
 
 def _pyramid(k: PinholeIntrinsics, levels: int, depth0: np.ndarray, gray0: np.ndarray | None,
@@ -755,6 +580,7 @@ class RGBDRefiner:
 
     def __init__(self, intrinsics: Any, params: RefineParams | None = None) -> None:
         self._cv2 = require_cv2()
+        planar_kernels.require_numba()
         self.intrinsics = PinholeIntrinsics.of(intrinsics)
         self.params = params if params is not None else RefineParams()
         if not isinstance(self.params, RefineParams):
