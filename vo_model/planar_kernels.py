@@ -70,6 +70,27 @@ def _bilinear(img, u, v):
 
 
 @_jit
+def _corner(u, v, w, h):
+    """The bilinear quad of (u, v): (column, row, fractional u, fractional v, whether all four
+    taps lie inside a w x h image)."""
+    u0 = math.floor(u)
+    v0 = math.floor(v)
+    iu = int(u0)
+    iv = int(v0)
+    return iu, iv, u - u0, v - v0, iu >= 0 and iv >= 0 and iu + 1 < w and iv + 1 < h
+
+
+@_jit
+def _tap(img, iu, iv, fu, fv, inside, u, v):
+    """Bilinear read at a quad from `_corner` (the general `_bilinear` on the border)."""
+    if not inside:
+        return _bilinear(img, u, v)
+    a = img[iv, iu] + fu * (img[iv, iu + 1] - img[iv, iu])
+    b = img[iv + 1, iu] + fu * (img[iv + 1, iu + 1] - img[iv + 1, iu])
+    return a + fv * (b - a)
+
+
+@_jit
 def _nearest(img, u, v):
     h, w = img.shape
     iu = int(math.floor(u + 0.5))
@@ -176,6 +197,7 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
         jv2 = yz2 * dzc2
         use = True
         if has_depth:
+            iu, iv, fu, fv, quad = _corner(u, v, depth1.shape[1], depth1.shape[0])
             dd = _depth_at(depth1, qmin, qmax, rel_edge, u, v)
             r = dd - Z
             agree = False
@@ -186,8 +208,8 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
                     n_agree += 1
             use = agree
             if agree and _nearest(smooth, u, v) > 0:
-                gu = _bilinear(gxd, u, v)
-                gv = _bilinear(gyd, u, v)
+                gu = _tap(gxd, iu, iv, fu, fv, quad, u, v)
+                gv = _tap(gyd, iu, iv, fu, fv, quad, u, v)
                 # minus d(Z1): Z1 = B1x moves by (-c, -s, b1y) = (dzc0, dzc1, dzc2)
                 jd[nd, 0] = gu * ju0 + gv * jv0 - dzc0
                 jd[nd, 1] = gu * ju1 + gv * jv1 - dzc1
@@ -196,12 +218,13 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
                 sel_d[i] = True
                 nd += 1
         if has_gray and use and tex[i]:
-            gu = _bilinear(gx1, u, v)
-            gv = _bilinear(gy1, u, v)
+            iu, iv, fu, fv, quad = _corner(u, v, gray1.shape[1], gray1.shape[0])
+            gu = _tap(gx1, iu, iv, fu, fv, quad, u, v)
+            gv = _tap(gy1, iu, iv, fu, fv, quad, u, v)
             ji[ni, 0] = gu * ju0 + gv * jv0
             ji[ni, 1] = gu * ju1 + gv * jv1
             ji[ni, 2] = gu * ju2 + gv * jv2
-            ri[ni] = _bilinear(gray1, u, v) - i0[i]
+            ri[ni] = _tap(gray1, iu, iv, fu, fv, quad, u, v) - i0[i]
             sel_i[i] = True
             ni += 1
     sigma_d = 0.0
