@@ -672,18 +672,8 @@ class RGBDRefiner:
         mode = "rgbd" if has_rgb and has_depth else "rgb" if has_rgb else "depth" if has_depth else ""
         if not mode:
             return self._unusable(g, gcov, "no image pair", "", {})
-        cv2, k = self._cv2, self.work
-        w, h = k.width, k.height
-        gray0 = gray1 = None
-        if has_rgb:
-            gray0 = _resize_gray(cv2.cvtColor(rgb0, cv2.COLOR_RGB2GRAY), w, h)
-            gray1 = _resize_gray(cv2.cvtColor(rgb1, cv2.COLOR_RGB2GRAY), w, h)
-        if mode == "rgb":
-            d0 = d1 = self._prior
-        else:
-            d0, d1 = (_resize_depth(np.minimum(d, p.max_depth + 1.0), w, h) for d in (dep0, dep1))
-            d0 = np.where(d0 <= p.max_depth, d0, 0.0).astype(np.float32)
-            d1 = np.where(d1 <= p.max_depth, d1, 0.0).astype(np.float32)
+        k = self.work
+        gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
         gn_iters = tuple(p.iterations) if (mode == "rgb" or p.aligner == "gauss-newton") else tuple(p.polish_iterations)
         n_gn = len(gn_iters)
         planar = {"dz": 0.0, "tilt": 0.0}
@@ -731,11 +721,50 @@ class RGBDRefiner:
         diag["cpu_seconds"] = time.process_time() - cpu_start
         return RefineResult(inc, cov, not reason, reason, mode, diag)
 
+    def _working_images(self, mode: str, rgb0: np.ndarray | None, dep0: np.ndarray | None,
+                        rgb1: np.ndarray | None, dep1: np.ndarray | None
+                        ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | None, np.ndarray]:
+        """(grey t, depth t, grey t+1, depth t+1) at the working size for `mode`: grey uint8 (None
+        without RGB), depth float32 metres with 0 beyond max_depth (RGB only: the floor prior)."""
+        cv2, k, p = self._cv2, self.work, self.params
+        w, h = k.width, k.height
+        gray0 = gray1 = None
+        if mode != "depth":
+            gray0 = _resize_gray(cv2.cvtColor(rgb0, cv2.COLOR_RGB2GRAY), w, h)
+            gray1 = _resize_gray(cv2.cvtColor(rgb1, cv2.COLOR_RGB2GRAY), w, h)
+        if mode == "rgb":
+            return gray0, self._prior, gray1, self._prior
+        d0, d1 = (_resize_depth(np.minimum(d, p.max_depth + 1.0), w, h) for d in (dep0, dep1))
+        d0 = np.where(d0 <= p.max_depth, d0, 0.0).astype(np.float32)
+        d1 = np.where(d1 <= p.max_depth, d1, 0.0).astype(np.float32)
+        return gray0, d0, gray1, d1
+
     def _opencv(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
                 d1: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray | None, bool]:
         """OpenCV's 6-DoF alignment of frame t with frame t+1 pre-warped by the guess; returns
         (camera t+1 in camera t (4x4) or None, OpenCV's success flag)."""
-        cv2, k, p = self._cv2, self.work, self.params
+        cv2 = self._cv2
+        (img0, dep0, img1, dep1, mask1), gcam = self.prewarped_frames(gray0, d0, gray1, d1, guess)
+        src = cv2.OdometryFrame(image=img0, depth=dep0)
+        dst = cv2.OdometryFrame(image=img1, depth=dep1, mask=mask1)
+        odo = self._odo(mode)
+        try:
+            odo.prepareFrames(src, dst)
+            cv_ok, rt = odo.compute(src, dst)
+        except cv2.error:
+            return None, False
+        if rt is None or not np.all(np.isfinite(rt)):
+            return None, False
+        # OpenCV's Rt maps points of the source (frame t) into the destination (the rendering from
+        # V), so the rendering's pose in camera t is Rt^-1, and camera t+1 in camera t is Rt^-1 G.
+        return _inv(np.asarray(rt, dtype=float)) @ gcam, bool(cv_ok)
+
+    def prewarped_frames(self, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
+                         d1: np.ndarray, guess: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """What OpenCV aligns, at the working size: ((grey t uint8, depth t float32 m, grey of
+        frame t+1 re-rendered from where camera t is if `guess` is right, its depth, its mask of
+        pixels seen (uint8 255)), the guess as a camera transform (4x4))."""
+        k, p = self.work, self.params
         h, w = k.height, k.width
         gcam = se2_to_camera(guess, p.mount_height)
         src_img = gray1 if gray1 is not None else np.zeros((h, w), np.uint8)
@@ -750,19 +779,7 @@ class RGBDRefiner:
         mask = np.where(seen, 255, 0).astype(np.uint8)
         img0 = gray0 if gray0 is not None else np.zeros((h, w), np.uint8)
         img1 = np.clip(np.rint(warped), 0, 255).astype(np.uint8)
-        src = cv2.OdometryFrame(image=img0, depth=np.ascontiguousarray(d0, np.float32))
-        dst = cv2.OdometryFrame(image=img1, depth=dfill, mask=mask)
-        odo = self._odo(mode)
-        try:
-            odo.prepareFrames(src, dst)
-            cv_ok, rt = odo.compute(src, dst)
-        except cv2.error:
-            return None, False
-        if rt is None or not np.all(np.isfinite(rt)):
-            return None, False
-        # OpenCV's Rt maps points of the source (frame t) into the destination (the rendering from
-        # V), so the rendering's pose in camera t is Rt^-1, and camera t+1 in camera t is Rt^-1 G.
-        return _inv(np.asarray(rt, dtype=float)) @ gcam, bool(cv_ok)
+        return (img0, np.ascontiguousarray(d0, np.float32), img1, dfill, mask), gcam
 
     def _unusable(self, g: np.ndarray, gcov: np.ndarray | None, reason: str, mode: str,
                   diag: dict[str, float]) -> RefineResult:
