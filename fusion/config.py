@@ -62,8 +62,9 @@ class EstimatorConfig:
     N(0, `velocity_prior_sigma`^2) at the reset; the accelerometer bias (prior
     `accel_bias_sigma`, m/s^2) is constant within the gyro's bias segments and random-walks
     (`accel_bias_walk`, m/s^2/sqrt(s)) between them; its per-axis scale-factor error (prior
-    `accel_scale_sigma`, dimensionless) is one constant (on a base that pitches when it
-    accelerates, gravity adds a few per cent of the forward acceleration). `accel_noise_density` is the white noise
+    `accel_scale_sigma`, dimensionless, about the mean `accel_scale_prior`: a calibration of the
+    base, e.g. the scale an earlier run learned, `State.accel_scale`) is one constant (on a base
+    that pitches when it accelerates, gravity adds a few per cent of the forward acceleration). `accel_noise_density` is the white noise
     the preintegration assumes: on a wheeled base the vibration of the rolling wheels, far above
     a MEMS sensor's own noise (a Bosch BMI088: about 1.7e-3 m/s^2/sqrt(Hz)). A zero-velocity
     update pins the velocity to within `zero_velocity_sigma` (m/s) and, over a standing
@@ -116,6 +117,7 @@ class EstimatorConfig:
     accel_bias_sigma: float = 0.1  # m/s^2: initial accelerometer bias uncertainty
     accel_bias_walk: float = 1e-3  # m/s^2/sqrt(s); 0 = constant bias
     accel_scale_sigma: float = 0.05  # scale-factor error per axis, prior std (0.05 = 5 %)
+    accel_scale_prior: tuple[float, float] = (0.0, 0.0)  # its prior mean per body axis (x, y): a calibration
     velocity_sigma: float = 2.0  # m/s/sqrt(s): velocity random walk between nodes
     velocity_prior_sigma: float = 0.5  # m/s: velocity uncertainty at the reset
     zero_velocity_sigma: float = 1e-3  # m/s: a zero-velocity update's velocity
@@ -137,6 +139,13 @@ class EstimatorConfig:
                 raise ValueError(f"EstimatorConfig: {name} must be a finite number, got {v!r}")
             if v < 0 or (v == 0 and name in positive):
                 raise ValueError(f"EstimatorConfig: {name} must be {'> 0' if name in positive else '>= 0'}, got {v!r}")
+        sp = self.accel_scale_prior
+        if (not isinstance(sp, (tuple, list)) or len(sp) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and abs(v) < 0.5
+                           for v in sp)):
+            raise ValueError("EstimatorConfig: accel_scale_prior must be two finite scale-factor errors in (-0.5, 0.5) "
+                             f"(x, y; 0.05 = 5 %), got {sp!r}")
+        self.accel_scale_prior = (float(sp[0]), float(sp[1]))
         if len(self.prior_sigma) != 3 or not all(np.isfinite(s) and s > 0 for s in self.prior_sigma):
             raise ValueError(f"EstimatorConfig: prior_sigma must be three positive numbers, got {self.prior_sigma!r}")
         for name, q in [("gate_quantile", self.gate_quantile), *self.gate_quantiles.items()]:

@@ -113,11 +113,12 @@ class EkfEngine:
 
     @staticmethod
     def with_inertial(snap: tuple[np.ndarray, np.ndarray, tuple[float, ...]], vel_var: float,
-                      accel_bias_var: float, accel_scale_var: float
+                      accel_bias_var: float, accel_scale_var: float,
+                      accel_scale_mean: tuple[float, float] = (0.0, 0.0)
                       ) -> tuple[np.ndarray, np.ndarray, tuple[float, ...]]:
         """`snap` of the plain layout with velocity N(0, vel_var I), accelerometer bias
-        N(0, accel_bias_var I), scale-factor error N(0, accel_scale_var I) and the velocity clone
-        (an exact copy) inserted before the clones."""
+        N(0, accel_bias_var I), scale-factor error N(accel_scale_mean, accel_scale_var I) and the
+        velocity clone (an exact copy) inserted before the clones."""
         x, P, clones = snap
         n = x.shape[0]
         m = n + INERTIAL_DIM - BASE_DIM
@@ -129,6 +130,7 @@ class EkfEngine:
         P2[VEL, VEL] = P2[VEL0, VEL0] = P2[VEL, VEL0] = P2[VEL0, VEL] = np.eye(2) * vel_var
         P2[ACCEL_BIAS, ACCEL_BIAS] = np.eye(2) * accel_bias_var
         P2[ACCEL_SCALE, ACCEL_SCALE] = np.eye(2) * accel_scale_var
+        x2[ACCEL_SCALE] = accel_scale_mean
         return x2, P2, clones
 
     @property

@@ -148,11 +148,11 @@ class GraphBackend:
         return gtsam.ISAM2(params)
 
     def reset(self, t: float, pose: np.ndarray, cov: np.ndarray, bias_var: float, bias: float = 0.0,
-              inertial: tuple[float, float, float] | None = None) -> None:
+              inertial: tuple[float, float, float, tuple[float, float]] | None = None) -> None:
         """Start over with the prior `pose` (x, y, yaw), `cov` (additive, world frame) and the
         bias prior N(bias, bias_var) at stamp t; `inertial` = (velocity variance, accelerometer
-        bias variance, scale-factor variance) adds the priors N(0, .) on V and A of that node and
-        on S (None: no velocity)."""
+        bias variance, scale-factor variance, scale-factor mean (2,)) adds the priors N(0, .) on V
+        and A of that node and N(mean, .) on S (None: no velocity)."""
         self.smoother = self._new_smoother()
         segment = self.config.bias_segment(t, t)
         self.nodes: dict[float, _Node] = {t: _Node(0, segment, [])}
@@ -184,13 +184,14 @@ class GraphBackend:
         values.insert(_b(segment), np.full(1, bias))
         stamps = {_x(0): t, _b(segment): t}
         if inertial is not None:
-            vv, av, sv = inertial
+            vv, av, sv, smean = inertial
+            scale0 = np.array(smean, dtype=float)
             graph.add(gtsam.PriorFactorVector(_v(0), np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, vv)))
             graph.add(gtsam.PriorFactorVector(_a(aseg), np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, av)))
-            graph.add(gtsam.PriorFactorVector(_S, np.zeros(2), gtsam.noiseModel.Isotropic.Variance(2, sv)))
+            graph.add(gtsam.PriorFactorVector(_S, scale0, gtsam.noiseModel.Isotropic.Variance(2, sv)))
             values.insert(_v(0), np.zeros(2))
             values.insert(_a(aseg), np.zeros(2))
-            values.insert(_S, np.zeros(2))
+            values.insert(_S, scale0)
             stamps[_v(0)] = stamps[_a(aseg)] = stamps[_S] = t
         self._update(graph, values, stamps, [], owners=None)
 

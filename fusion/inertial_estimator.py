@@ -58,16 +58,17 @@ class InertialMixin:
         self._inertial = True
         c = self.config
         vv, bv, sv = c.velocity_prior_sigma ** 2, c.accel_bias_sigma ** 2, c.accel_scale_sigma ** 2
+        sm = c.accel_scale_prior
         base = self._nodes[0]
         if base == self._t0:
-            self._prior = EkfEngine.with_inertial(self._prior, vv, bv, sv)
+            self._prior = EkfEngine.with_inertial(self._prior, vv, bv, sv, sm)
             start = self._prior
         else:  # a pruned history: it starts from the oldest node's estimate
-            start = self._snap[base] = EkfEngine.with_inertial(self._snap[base], vv, bv, sv)
+            start = self._snap[base] = EkfEngine.with_inertial(self._snap[base], vv, bv, sv, sm)
         if self._graph is not None:
             x, P, _ = start
             self._graph.reset(base, x[0:3].copy(), P[0:3, 0:3].copy(), float(P[3, 3]), bias=float(x[3]),
-                              inertial=(vv, bv, sv))
+                              inertial=(vv, bv, sv, sm))
         self._replay_from(0)
         return True
 

@@ -42,7 +42,10 @@ class EpisodeResult:
     refined: the steps whose geometric refinement was fused (FUSED with refinement; else empty),
     each (action, alignment mode, increment (3,), its 3x3 covariance, the true increment (3,),
     whether the depth residual reached its floor (`sims.localization.refined.depth_at_floor`)),
-    for calibrating that covariance (`sims.experiments.refine_floors`).
+    for calibrating that covariance (`sims.experiments.refine_floors`). accel_scale /
+    accel_scale_cov: the accelerometer's scale-factor error (2,) the fusion learned by the end, and
+    its 2x2 covariance (localizers with the accelerometer; else None), for calibrating the base
+    (`sims.experiments.accel_calibration`).
     """
 
     episode_id: int
@@ -66,6 +69,8 @@ class EpisodeResult:
     shadow_paths: dict[str, np.ndarray] = field(default_factory=dict)
     shadow_covs: dict[str, np.ndarray | None] = field(default_factory=dict)
     refined: list[tuple[int, str, np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    accel_scale: np.ndarray | None = None
+    accel_scale_cov: np.ndarray | None = None
 
     def summary(self) -> dict:
         """JSON-ready: everything but the paths."""
@@ -151,6 +156,7 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
     goal_true = se2.inverse_transform_point(true_path[-1], episode.goal)
     goal_est = se2.inverse_transform_point(est_path[-1], episode.goal) if mode == LocalizationMode.ORACLE \
         else np.asarray(active.goal())
+    scale = active.accel_scale()
     return EpisodeResult(
         episode_id=episode.episode_id, scene_seed=episode.scene_seed, mode=mode.value,
         drop=sorted(m.value for m in faults.drop), metrics=episode_metrics(recorder.record(), max_steps=max_steps),
@@ -161,7 +167,8 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
         est_cov=stack_covs(covs), vo_cov=np.array(vo_covs).reshape(-1, 3, 3) if vo_mode else None,
         health=active.health(), dark=sorted(m.value for m in faults.dark), frozen=sorted(m.value for m in faults.freeze),
         shadow_paths={k: np.array(v) for k, v in shadow_paths.items()},
-        shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()}, refined=refined)
+        shadow_covs={k: stack_covs(v) for k, v in shadow_covs.items()}, refined=refined,
+        accel_scale=None if scale is None else scale[0], accel_scale_cov=None if scale is None else scale[1])
 
 
 _ENV = None

@@ -10,9 +10,10 @@ from sims.localization.factory import (FUSION_BACKENDS, VO_MODES, LocalizerSpec,
                                        cached_front_end, make_localizer)
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
-from sims.localization.wheel_imu import TYPICAL_FORWARD_STEPS, WheelImuLocalizer, estimator_config_for
+from sims.localization.wheel_imu import (ACCEL_CALIBRATION, TYPICAL_FORWARD_STEPS, AccelCalibration, WheelImuLocalizer,
+                                         estimator_config_for)
 
 __all__ = ["NOMINAL_MOTION", "TYPICAL_FORWARD_STEPS", "FUSION_BACKENDS", "VO_MODES", "BlindLocalizer", "FusedLocalizer", "VoFrontEnd", "VoLocalizer",
            "IntegratingLocalizer", "LocalizationMode", "Localizer", "LocalizerSpec", "OracleLocalizer",
-           "WheelImuLocalizer", "build_localizer", "cached_front_end", "estimator_config_for",
+           "ACCEL_CALIBRATION", "AccelCalibration", "WheelImuLocalizer", "build_localizer", "cached_front_end", "estimator_config_for",
            "make_localizer"]

@@ -73,6 +73,11 @@ class Localizer(abc.ABC):
         localizers that keep no uncertainty."""
         return None
 
+    def accel_scale(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The accelerometer's learned scale-factor error (2,) and its 2x2 covariance, for
+        localizers that fuse the accelerometer; None for the others."""
+        return None
+
     def health(self) -> dict[str, dict] | None:
         """Per measurement source of a fusing localizer: {"accepted", "rejected", "late"} counts
         (`fusion.Estimator.health`); None for the others."""

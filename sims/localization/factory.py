@@ -19,7 +19,7 @@ from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
 from sims.localization.refined import RefineFloors, StepRefiner
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
-from sims.localization.wheel_imu import WheelImuLocalizer, estimator_config_for
+from sims.localization.wheel_imu import ACCEL_CALIBRATION, WheelImuLocalizer, estimator_config_for
 from sims.world.types import Action
 
 __all__ = ["VO_MODES", "FUSION_BACKENDS", "LocalizerSpec", "make_localizer", "build_localizer",
@@ -39,7 +39,9 @@ class LocalizerSpec:
     every step; DEPTH_FIT chooses them per step; opt-in: NONE/False is the pair-level
     calibration alone, which `sims.experiments.refine_floors` fits them against), and whether WHEEL_IMU and FUSED also
     fuse the accelerometer with zero-velocity updates at the action boundaries (`accel`; False:
-    gyro and wheels only, as the paper's rows)."""
+    gyro and wheels only, as the paper's rows), with this base's calibrated scale-factor prior
+    (`accel_calibrated`, `sims.localization.wheel_imu.ACCEL_CALIBRATION`; False: the estimator's
+    uncalibrated prior, what `sims.experiments.accel_calibration` learns it from)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -47,6 +49,7 @@ class LocalizerSpec:
     refine: bool = True
     accel: bool = False
     refine_floors: RefineFloors | bool = RefineFloors.NONE
+    accel_calibrated: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -55,8 +58,9 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        if not isinstance(self.accel, bool):
-            raise TypeError(f"accel must be a bool, got {self.accel!r}")
+        for name in ("accel", "accel_calibrated"):
+            if not isinstance(getattr(self, name), bool):
+                raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
             raise TypeError(f"refine_floors must be a RefineFloors or a bool, got {self.refine_floors!r}")
         object.__setattr__(self, "refine_floors", RefineFloors.of(self.refine_floors))
@@ -110,7 +114,9 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     """The localizer `spec` names, for `env` (a `sims.world.PointNavEnv`): ORACLE reads its true
     pose, the fusing modes get an estimator configured for its sensors."""
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
-                          estimator_config=estimator_config_for(env.config, spec.backend),
+                          estimator_config=estimator_config_for(
+                              env.config, spec.backend,
+                              accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=StepRefiner(env.camera, floors=spec.refine_floors)
                           if spec.refines else None, accel=spec.accel)

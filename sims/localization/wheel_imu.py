@@ -5,6 +5,7 @@ estimator configuration that matches the simulator's sensor models. Frames as in
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,12 +20,34 @@ __all__ = ["TYPICAL_FORWARD_STEPS", "estimator_config_for", "WheelImuLocalizer"]
 TYPICAL_FORWARD_STEPS = 40  # forward steps of a typical val episode (about 10 m)
 
 
+class AccelCalibration(NamedTuple):
+    """The accelerometer's scale-factor error of this base as a prior: `scale` (x, y) per body
+    axis and its 1-sigma spread `sigma` from one unit to the next (dimensionless; 0.05 = 5 %)."""
+
+    scale: tuple[float, float]
+    sigma: float
+
+
+# The base's accelerometer scale, learned by the estimator itself on RGB-D episodes (where the
+# refined VO calibrates it) and carried over as the prior of every later episode, as a robot keeps
+# its IMU calibration: `python -m sims.experiments.accel_calibration --split train --episodes 40
+# --seed 1 --workers 2` (results/accel_calibration/train.json). The forward value is mostly the
+# base's pitch under acceleration (gravity leaking in); the lateral axis is never excited by a
+# differential-drive base, so it keeps the uncalibrated prior's mean.
+ACCEL_CALIBRATION = AccelCalibration(scale=(0.0475, 0.0470), sigma=0.0103)
+
+
 def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ekf",
-                         turn_slip: bool = False) -> EstimatorConfig:
+                         turn_slip: bool = False,
+                         accel_calibration: AccelCalibration | None = ACCEL_CALIBRATION) -> EstimatorConfig:
     """An `EstimatorConfig` whose gyro and wheel noise match the simulator's sensor model
     (`sims.world.config.SimConfig`; default: its defaults). `turn_slip`: also give the wheels
     the translation a turn in place makes (`wheel_turn_slip`, from the actuation noise of a turn;
-    off by default, so that the experiment table's rows keep their wheel model)."""
+    off by default, so that the experiment table's rows keep their wheel model).
+    `accel_calibration`: the accelerometer's scale-factor prior (default: this base's,
+    `ACCEL_CALIBRATION`, fitted with the default IMU model, so a changed `SimConfig.imu` wants a
+    new fit; None: the estimator's uncalibrated 0 +- 5 %). An IMU without noise reads the exact
+    acceleration and gets none."""
     sim = sim_config if sim_config is not None else SimConfig()
     imu, wheel, act = sim.imu, sim.wheel, sim.actuation
     # The per-episode calibration error and the mean slip are systematic: over N steps they add
@@ -57,7 +80,9 @@ def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ek
     tilt = imu.gravity * imu.floor_tilt_std
     turn_change = 2.0 * tilt * math.sin(sim.robot.turn_step / 2.0)
     accel_walk = math.hypot(imu.accel_bias_walk, turn_change / math.sqrt(sim.robot.step_duration))
-    return EstimatorConfig(backend=backend,
+    scale = {} if accel_calibration is None or not imu.noise_enabled else {"accel_scale_prior": tuple(accel_calibration.scale),
+                                                  "accel_scale_sigma": accel_calibration.sigma}
+    return EstimatorConfig(backend=backend, **scale,
                            accel_noise_density=max(accel_density, 1e-6),
                            accel_bias_sigma=max(math.hypot(imu.accel_bias_init_std, math.sqrt(2.0) * tilt), 1e-6),
                            accel_bias_walk=accel_walk,
@@ -165,6 +190,14 @@ class WheelImuLocalizer(Localizer):
 
     def covariance(self) -> np.ndarray:
         return np.asarray(self._est.state().cov, dtype=float).reshape(3, 3).copy()
+
+    def accel_scale(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The accelerometer's scale-factor error (x, y) the estimator has learned, and its 2x2
+        covariance; None without the accelerometer."""
+        st = self._est.state()
+        if st.accel_scale is None:
+            return None
+        return np.asarray(st.accel_scale, float).copy(), np.asarray(st.accel_scale_cov, float).copy()
 
     def health(self) -> dict[str, dict]:
         return {src: {"accepted": h.accepted, "rejected": h.rejected, "late": h.late}

@@ -212,6 +212,34 @@ def test_wheels_do_not_calibrate_the_scale(backend):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_a_calibrated_scale_prior_removes_the_scale_error_without_odometry(backend):
+    """A base whose accelerometer reads 5 % long on x (gravity through its pitch), 20 FORWARD
+    steps, no odometry: with the scale prior at 0 the end point is off by about 5 % of the 4.8 m
+    travelled; with the prior at the calibrated 0.05 (sigma 1 %) it ends where the same readings
+    of a base without the scale error end with the prior at 0 (the same noise draws), and the
+    scale stays at its prior (nothing here observes it)."""
+    def end(scale, prior):
+        s = make_inertial_stream(np.random.default_rng(8), 20, accel_bias=BIAS, accel_scale=np.array(scale),
+                                 actions=[FORWARD] * 20)
+        est = make(backend, accel_scale_prior=prior, accel_scale_sigma=0.01)
+        feed(est, s.calls)
+        st = est.state()
+        np.testing.assert_allclose(st.accel_scale, prior, atol=1e-9)
+        return st.pose[:2] - s.truth[-1][:2]
+
+    reference = end((0.0, 0.0), (0.0, 0.0))
+    assert np.hypot(*(end((0.05, 0.0), (0.0, 0.0)) - reference)) > 0.15
+    assert np.hypot(*(end((0.05, 0.0), (0.05, 0.0)) - reference)) < 0.03
+
+
+def test_accel_scale_prior_is_checked():
+    for bad in ((0.6, 0.0), (float("nan"), 0.0), (0.1,), "0.05", (True, 0.0)):
+        with pytest.raises(ValueError, match="accel_scale_prior"):
+            EstimatorConfig(accel_scale_prior=bad)
+    assert EstimatorConfig(accel_scale_prior=[0.05, -0.01]).accel_scale_prior == (0.05, -0.01)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_late_and_shuffled_accelerations_equal_in_order(backend):
     s = make_inertial_stream(np.random.default_rng(11), 8, accel_bias=BIAS)
     settings = {} if backend == "ekf" else CONVERGED

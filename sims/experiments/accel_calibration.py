@@ -1,0 +1,122 @@
+"""Calibrate the base's accelerometer scale factor from the estimator's own estimates.
+
+    python -m sims.experiments.accel_calibration --split train --episodes 40 --seed 1 --workers 2
+
+The estimator carries the accelerometer's scale-factor error in its state, and odometry
+calibrates it: on RGB-D episodes with the geometric refinement (fused+refine+accel, the scale's
+prior uncalibrated at 0 +- 5 %) it is learned to about a per cent by an episode's end. A robot
+keeps such a calibration from one run to the next; episodes that lose their odometry (depth
+dropped, all vision dropped) then start from it instead of from 0. This runs those episodes and
+fits, per body axis (x forward, y left), the inverse-variance weighted mean of the learned scales
+and the spread of the true scale from one episode to the next,
+
+    sigma_unit^2 = max(var_i(s_i) - mean_i(v_i), 0),
+
+s_i the scale learned in episode i and v_i its variance (the spread of the learned values is the
+units' spread plus the learning noise). The prior's sigma is sqrt(sigma_unit^2 + se^2) for the
+forward axis (se: the mean's standard error), floored at 0.5 %. The result goes to
+`sims.localization.wheel_imu.ACCEL_CALIBRATION` (that constant's comment names the run). Prints
+the fit and writes OUT (JSON) when asked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sims.executor import add_executor_args
+from sims.experiments.cli import check_episode_args, require_checkpoint
+from sims.world.types import Split
+from vo_model.files import atomic_write
+
+__all__ = ["SIGMA_FLOOR", "fit_scale", "main"]
+
+SIGMA_FLOOR = 0.005  # a calibration better than half a per cent is not claimed
+
+
+def fit_scale(scales: np.ndarray, variances: np.ndarray) -> dict[str, float]:
+    """One axis: `scales` (n,) learned per episode, `variances` (n,) theirs. Returns the weighted
+    mean, its standard error, the units' spread (sigma_unit) and the prior sigma
+    sqrt(sigma_unit^2 + se^2) floored at SIGMA_FLOOR."""
+    s = np.asarray(scales, dtype=float)
+    v = np.asarray(variances, dtype=float)
+    if s.ndim != 1 or s.shape != v.shape or s.size < 2:
+        raise ValueError(f"need at least two episodes' scales and variances of one shape, got {s.shape}, {v.shape}")
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(v)) and np.all(v > 0)):
+        raise ValueError("scales must be finite and variances finite and > 0")
+    w = 1.0 / v
+    mean = float(np.sum(w * s) / np.sum(w))
+    spread2 = max(float(np.var(s, ddof=1)) - float(np.mean(v)), 0.0)
+    se = math.sqrt(1.0 / float(np.sum(w)) + spread2 / s.size)
+    return {"mean": mean, "se": se, "sigma_unit": math.sqrt(spread2),
+            "sigma": max(math.sqrt(spread2 + se * se), SIGMA_FLOOR), "episodes": int(s.size)}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sims.experiments.accel_calibration", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--episodes", type=int, default=40, help="episodes (default 40)")
+    ap.add_argument("--split", choices=[s.value for s in Split], default="train",
+                    help="episode split (default train: fit here, check on val)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the episode list (default 1)")
+    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
+    ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
+    add_executor_args(ap, "episode")
+    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    check_episode_args(ap, args)
+    require_checkpoint(ap, "--checkpoint", args.checkpoint)
+
+    from tqdm import tqdm
+
+    from sims.executor import run_unordered
+    from sims.experiments.faults import NO_FAULTS
+    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.localization import LocalizationMode, LocalizerSpec
+    from sims.nav.episodes import episode_list
+    from sims.world.config import SimConfig
+
+    # Learned from the uncalibrated prior, with the odometry that calibrates it best.
+    spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, accel=True,
+                         accel_calibrated=False)
+    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
+    tasks = [EpisodeTask(ep, spec, NO_FAULTS, SimConfig(), max_steps=args.max_steps) for ep in episodes]
+    results: list = [None] * len(tasks)
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
+        results[i] = r
+        bar.update()
+    bar.close()
+    scales = np.array([r.accel_scale for r in results])
+    variances = np.array([np.diag(r.accel_scale_cov) for r in results])
+    fits = {axis: fit_scale(scales[:, j], variances[:, j]) for j, axis in enumerate(("x", "y"))}
+    report = {"split": args.split, "seed": args.seed, "episodes": len(results),
+              "success": float(np.mean([r.metrics.success for r in results])), "axes": fits,
+              "per_episode": {"scale": scales.tolist(), "variance": variances.tolist()}}
+    print(f"{len(results)} {args.split} episodes (seed {args.seed}), fused+refine+accel from the uncalibrated "
+          f"prior (S {report['success']:.2f}); scale-factor error per axis:")
+    for axis, f in fits.items():
+        print(f"  {axis}: mean {f['mean']:+.4f} (se {f['se']:.4f}), unit spread {f['sigma_unit']:.4f}, "
+              f"prior sigma {f['sigma']:.4f}")
+    x = fits["x"]
+    print(f"ACCEL_CALIBRATION = AccelCalibration(scale=({x['mean']:.4f}, {fits['y']['mean']:.4f}), "
+          f"sigma={x['sigma']:.4f})")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(Path(args.out), json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
