@@ -22,17 +22,13 @@ the fit and writes OUT (JSON) when asked.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from sims.executor import add_executor_args
-from sims.experiments.cli import check_episode_args, require_checkpoint
+from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_tasks, write_report
 from sims.world.types import Split
-from vo_model.files import atomic_write
 
 __all__ = ["SIGMA_FLOOR", "fit_scale", "main"]
 
@@ -60,14 +56,7 @@ def fit_scale(scales: np.ndarray, variances: np.ndarray) -> dict[str, float]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sims.experiments.accel_calibration", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=40, help="episodes (default 40)")
-    ap.add_argument("--split", choices=[s.value for s in Split], default="train",
-                    help="episode split (default train: fit here, check on val)")
-    ap.add_argument("--seed", type=int, default=1, help="seed of the episode list (default 1)")
-    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
-    ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
-    add_executor_args(ap, "episode")
-    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+    add_fit_args(ap)
     return ap
 
 
@@ -77,11 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     check_episode_args(ap, args)
     require_checkpoint(ap, "--checkpoint", args.checkpoint)
 
-    from tqdm import tqdm
-
-    from sims.executor import run_unordered
     from sims.experiments.faults import NO_FAULTS
-    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizationMode, LocalizerSpec
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
@@ -90,13 +76,8 @@ def main(argv: list[str] | None = None) -> int:
     spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, accel=True,
                          accel_calibrated=False)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
-    tasks = [EpisodeTask(ep, spec, NO_FAULTS, SimConfig(), max_steps=args.max_steps) for ep in episodes]
-    results: list = [None] * len(tasks)
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
-        results[i] = r
-        bar.update()
-    bar.close()
+    results = run_tasks([EpisodeTask(ep, spec, NO_FAULTS, SimConfig(), max_steps=args.max_steps) for ep in episodes],
+                        args)
     scales = np.array([r.accel_scale for r in results])
     variances = np.array([np.diag(r.accel_scale_cov) for r in results])
     fits = {axis: fit_scale(scales[:, j], variances[:, j]) for j, axis in enumerate(("x", "y"))}
@@ -111,10 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     x = fits["x"]
     print(f"ACCEL_CALIBRATION = AccelCalibration(scale=({x['mean']:.4f}, {fits['y']['mean']:.4f}), "
           f"sigma={x['sigma']:.4f})")
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(Path(args.out), json.dumps(report, indent=1) + "\n")
-        print(f"wrote {args.out}")
+    write_report(args.out, report)
     return 0
 
 

@@ -4,14 +4,16 @@ own arguments are in `sims.executor`): each failure is an argparse error (exit s
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from sims.executor import check_executor_args
+from sims.executor import add_executor_args, check_executor_args
 from sims.localization.factory import FUSION_BACKENDS
 from sims.nav.measures import MAX_EPISODE_STEPS
 
-__all__ = ["add_backend_arg", "check_episode_args", "fusion_backend", "require_checkpoint",
-           "write_readme_section"]
+__all__ = ["add_backend_arg", "add_fit_args", "check_episode_args", "fusion_backend", "require_checkpoint",
+           "run_tasks", "write_readme_section", "write_report"]
+
 
 def fusion_backend(text: str) -> str:
     """argparse type of --backend (the fusion backend), which points a user who meant the
@@ -27,6 +29,52 @@ def add_backend_arg(ap: argparse.ArgumentParser) -> None:
     """--backend: the fusion backend of the wheel_imu and fused modes."""
     ap.add_argument("--backend", type=fusion_backend, default="ekf", metavar="{" + ",".join(FUSION_BACKENDS) + "}",
                     help="fusion backend of wheel_imu and fused (default ekf)")
+
+
+def add_fit_args(ap: argparse.ArgumentParser, episodes: int = 40) -> None:
+    """The episode list of a command that fits a constant on episodes (fit on train, check on val):
+    --episodes, --split, --seed, --max-steps, --checkpoint, the executor's arguments and --out."""
+    from sims.world.types import Split
+
+    ap.add_argument("--episodes", type=int, default=episodes, help=f"episodes (default {episodes})")
+    ap.add_argument("--split", choices=[s.value for s in Split], default="train",
+                    help="episode split (default train: fit here, check on val)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the episode list (default 1)")
+    ap.add_argument("--max-steps", type=int, default=MAX_EPISODE_STEPS,
+                    help=f"step limit per episode (default {MAX_EPISODE_STEPS})")
+    ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
+    add_executor_args(ap, "episode")
+    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+
+
+def run_tasks(tasks: list, args: argparse.Namespace) -> list:
+    """`sims.experiments.runner.EpisodeTask`s run where --executor says, with a progress bar;
+    their EpisodeResults in task order."""
+    from tqdm import tqdm
+
+    from sims.executor import run_unordered
+    from sims.experiments.runner import run_task
+
+    results: list = [None] * len(tasks)
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
+    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
+        results[i] = r
+        bar.update()
+    bar.close()
+    return results
+
+
+def write_report(out: str | Path | None, report: dict) -> None:
+    """`report` as indented JSON at `out` (written whole or not at all), when given."""
+    if not out:
+        return
+    import json
+
+    from vo_model.files import atomic_write
+
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(Path(out), json.dumps(report, indent=1) + "\n")
+    print(f"wrote {out}")
 
 
 def check_episode_args(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:

@@ -28,17 +28,13 @@ there), it also fits one set of floors per side ("depth at floor" lines, the JSO
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from sims.executor import add_executor_args
-from sims.experiments.cli import check_episode_args, require_checkpoint
+from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_tasks, write_report
 from sims.world.types import Split
-from vo_model.files import atomic_write
 
 __all__ = ["refined_errors", "refined_at_floor", "fit_floors", "step_figures", "depth_fit", "main"]
 
@@ -108,16 +104,9 @@ def depth_fit(err: np.ndarray, var: np.ndarray, covs: np.ndarray, at_floor: np.n
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sims.experiments.refine_floors", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--episodes", type=int, default=40, help="episodes (default 40)")
-    ap.add_argument("--split", choices=[s.value for s in Split], default="train",
-                    help="episode split (default train: fit here, check on val)")
-    ap.add_argument("--seed", type=int, default=1, help="seed of the episode list (default 1)")
-    ap.add_argument("--max-steps", type=int, default=500, help="step limit per episode (default 500)")
+    add_fit_args(ap)
     ap.add_argument("--drop", nargs="*", default=[], choices=["rgb", "depth"],
                     help="modalities localization never gets (default none: RGB-D alignments)")
-    ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
-    add_executor_args(ap, "episode")
-    ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
     return ap
 
 
@@ -127,11 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     check_episode_args(ap, args)
     require_checkpoint(ap, "--checkpoint", args.checkpoint)
 
-    from tqdm import tqdm
-
-    from sims.executor import run_unordered
     from sims.experiments.faults import Faults, Modality
-    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizationMode, LocalizerSpec
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
@@ -140,13 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, refine_floors=False)
     faults = Faults(drop=frozenset(Modality(m) for m in args.drop))
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
-    tasks = [EpisodeTask(ep, spec, faults, SimConfig(), max_steps=args.max_steps) for ep in episodes]
-    results: list = [None] * len(tasks)
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
-        results[i] = r
-        bar.update()
-    bar.close()
+    results = run_tasks([EpisodeTask(ep, spec, faults, SimConfig(), max_steps=args.max_steps) for ep in episodes],
+                        args)
     report: dict[str, object] = {"split": args.split, "seed": args.seed, "episodes": len(results),
                                  "drop": sorted(args.drop), "modes": {}}
     print(f"{len(results)} {args.split} episodes (seed {args.seed}), drop: {', '.join(args.drop) or 'none'}; "
@@ -169,10 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"      depth at floor: {split['steps_at_floor']} steps, floors {fa[0]:.5f} {fa[1]:.5f} {fa[2]:.6f}; "
                   f"others {fo[0]:.5f} {fo[1]:.5f} {fo[2]:.6f}  with: NEES {w['nees_mean']:.2f} / "
                   f"{w['nees_median']:.2f}, 2 sigma " + " / ".join(f"{v:.2f}" for v in w["two_sigma"]))
-    if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(Path(args.out), json.dumps(report, indent=1) + "\n")
-        print(f"wrote {args.out}")
+    write_report(args.out, report)
     return 0
 
 
