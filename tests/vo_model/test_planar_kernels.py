@@ -132,3 +132,12 @@ def test_terms_without_depth_or_grey(k):
     # a motion that takes every point out of view: no terms at all
     t = only_grey.normal_equations(np.array([0.0, 0.0, math.pi]), MOUNT, 0.15)
     assert t["points"] < 10 and not t["hessian"].any()
+
+
+def test_missing_numba_names_the_extra(monkeypatch, k):
+    from vo_model.refine import RGBDRefiner
+
+    monkeypatch.setattr(pk, "njit", None)
+    assert not pk.available()
+    with pytest.raises(ImportError, match=r"numba.*\[refine\]|\[refine\].*numba"):
+        RGBDRefiner(k)
