@@ -18,12 +18,14 @@ import argparse
 import os
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, os.fspath(Path(__file__).resolve().parent))
+
+from bench_vo import median_ms  # noqa: E402
 
 from sims.data.collection import CollectParams, generate_samples  # noqa: E402
 from vo_model.refine import PinholeIntrinsics, RefineParams, RGBDFrame, RGBDRefiner  # noqa: E402
@@ -37,15 +39,6 @@ def _size(text: str) -> tuple[int, int]:
     if min(w, h) < 16:
         raise argparse.ArgumentTypeError(f"size must be at least 16x16, got {text!r}")
     return w, h
-
-
-def _median_ms(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1e3
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,12 +81,12 @@ def main(argv: list[str] | None = None) -> int:
             odo.prepareFrames(src, dst)
             odo.compute(src, dst)
 
-        rows["opencv compute (baseline)"].append(_median_ms(bare, args.repeats))
+        rows["opencv compute (baseline)"].append(median_ms(bare, args.repeats, warmup=0))
         frames = {"rgbd": (RGBDFrame(s["rgb_t"], d0), RGBDFrame(s["rgb_t1"], d1)),
                   "depth": (RGBDFrame(None, d0), RGBDFrame(None, d1)),
                   "rgb": (RGBDFrame(s["rgb_t"], None), RGBDFrame(s["rgb_t1"], None))}
         for mode, (f0, f1) in frames.items():
-            rows[f"refine {mode}"].append(_median_ms(lambda: refiner.refine(f0, f1, guess), args.repeats))
+            rows[f"refine {mode}"].append(median_ms(lambda: refiner.refine(f0, f1, guess), args.repeats, warmup=0))
     base = statistics.median(rows["opencv compute (baseline)"])
     print(f"{args.pairs} val pairs at 341x192, aligned at {w}x{h}, {args.repeats} calls each; one OpenCV thread; "
           f"medians")

@@ -16,8 +16,9 @@ import torch
 from vo_model import VOT, load_checkpoint, named_config
 
 
-def _median_ms(fn, repeats: int) -> float:
-    for _ in range(10):
+def median_ms(fn, repeats: int, warmup: int = 10) -> float:
+    """Median wall time of `repeats` calls of `fn`, in ms, after `warmup` untimed calls."""
+    for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
@@ -53,9 +54,9 @@ def main() -> None:
     plain = torch.nn.TransformerEncoder(layer, cfg.depth, enable_nested_tensor=False).eval()
     tokens = torch.randn(1, seq, cfg.dim)
     with torch.inference_mode():
-        base = _median_ms(lambda: plain(tokens), args.repeats)
-        vot = _median_ms(lambda: model(batch), args.repeats)
-        depth_only = _median_ms(lambda: model(batch, modalities=("depth",)), args.repeats)
+        base = median_ms(lambda: plain(tokens), args.repeats)
+        vot = median_ms(lambda: model(batch), args.repeats)
+        depth_only = median_ms(lambda: model(batch, modalities=("depth",)), args.repeats)
     n_params = sum(p.numel() for p in model.parameters())
     print(f"config: d={cfg.dim}, {cfg.depth} blocks, {cfg.heads} heads, frames {w}x{h}, "
           f"{seq} tokens with rgb+depth, {n_params / 1e6:.2f} M parameters, {args.threads} thread(s)")

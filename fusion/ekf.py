@@ -365,13 +365,13 @@ class EkfEngine:
         # included, which the innovation also holds, and every update would grow the scale by
         # the squared noise (a robot that stood, its pose pinned, would still learn a scale).
         # At the state's motion (the odometry's, where odometry covers the interval) it is not.
-        J["scale"] = inertial.scale_jacobian(m, p0, yaw0, v0, p1, v1) if scale_ref else np.zeros((4, 2))
         H = np.zeros((4, self.dim))
+        if scale_ref:
+            H[:, ACCEL_SCALE] = inertial.scale_jacobian(m, p0, yaw0, v0, p1, v1)
         H[:, c:c + 2] = J["p0"]
         H[:, c + 2:c + 3] = J["yaw0"]
         H[:, VEL0] = J["v0"]
         H[:, 0:2] = J["p1"]
         H[:, VEL] = J["v1"]
         H[:, ACCEL_BIAS] = J["ba"]
-        H[:, ACCEL_SCALE] = J["scale"]
         return self._update(y, H, m.cov, threshold)

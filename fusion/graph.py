@@ -80,7 +80,7 @@ def _accel_error(m: inertial.AccelInterval, fixed_scale: np.ndarray | None, this
         H[1] = np.hstack([J["p1"] @ se2.rot2(x1.theta()), np.zeros((4, 1))])
         H[2], H[3], H[4] = J["v0"], J["v1"], J["ba"]
         if fixed_scale is None:
-            H[5] = J["scale"]
+            H[5] = inertial.scale_jacobian(m, p0, x0.theta(), v0, p1, v1)
     return e
 
 

@@ -168,10 +168,9 @@ def predict(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: n
 
 def jacobians(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray,
               scale: np.ndarray) -> dict[str, np.ndarray]:
-    """d h / d (p0, yaw0, v0, p1, v1, ba, scale), each 4 x n, with R^T = R(yaw0)^T and
-    G = I + diag(scale).
-
-    d R^T u / d yaw0 = (w_1, -w_0) for w = R^T u; d G w / d scale = diag(w)."""
+    """d h / d (p0, yaw0, v0, p1, v1, ba), each 4 x n, with R^T = R(yaw0)^T and
+    G = I + diag(scale); d R^T u / d yaw0 = (w_1, -w_0) for w = R^T u. The scale's Jacobian is
+    `scale_jacobian`, apart because the backends evaluate it at another point (or not at all)."""
     c, s = math.cos(yaw0), math.sin(yaw0)
     g = np.array([1.0 + scale[0], 1.0 + scale[1]])
     Rt = np.array([[c, s], [-s, c]])
@@ -186,7 +185,6 @@ def jacobians(m: AccelInterval, p0: np.ndarray, yaw0: float, v0: np.ndarray, p1:
         "p1": np.vstack([GRt, Z]),
         "v1": np.vstack([Z, GRt]),
         "ba": np.vstack([m.Bp, m.Bv]),
-        "scale": scale_jacobian(m, p0, yaw0, v0, p1, v1),
     }
 
 

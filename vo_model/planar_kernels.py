@@ -118,12 +118,11 @@ def _depth_at(depth, qmin, qmax, rel_edge, u, v):
 
 @_jit
 def _move(x, y, z, inc, c, s):
-    """Camera-t point -> camera-(t+1) point (X, Y, Z) and the body-frame coordinates (b1x, b1y)."""
+    """Camera-t point -> camera-(t+1) point (X, Y, Z); in the body frame at t+1 it is
+    (B1x, B1y) = (Z, -X)."""
     qx = z - inc[0]
     qy = -x - inc[1]
-    b1x = c * qx + s * qy
-    b1y = -s * qx + c * qy
-    return -b1y, y, b1x, b1x, b1y
+    return s * qx - c * qy, y, c * qx + s * qy
 
 
 @_jit
@@ -176,7 +175,7 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
     nd = 0
     ni = 0
     for i in range(n):
-        X, Y, Z, b1x, b1y = _move(x0[i, 0], x0[i, 1], x0[i, 2], inc, c, s)
+        X, Y, Z = _move(x0[i, 0], x0[i, 1], x0[i, 2], inc, c, s)
         if Z <= 1e-3:
             continue
         u = fx * X / Z + cx
@@ -184,9 +183,9 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
         if not (u >= 0.0 and v >= 0.0 and u <= w1 and v <= h1):
             continue
         inside += 1
-        # d(B1x, B1y)/d(dx, dy, dyaw) = [[-c, -s, b1y], [s, -c, -b1x]]; camera x = -B1y, z = B1x.
-        dxc0, dxc1, dxc2 = -s, c, b1x
-        dzc0, dzc1, dzc2 = -c, -s, b1y
+        # d(B1x, B1y)/d(dx, dy, dyaw) = [[-c, -s, B1y], [s, -c, -B1x]]; camera x = -B1y, z = B1x.
+        dxc0, dxc1, dxc2 = -s, c, Z
+        dzc0, dzc1, dzc2 = -c, -s, -X
         xz = X / Z
         ju0 = fx * (dxc0 - xz * dzc0) / Z
         ju1 = fx * (dxc1 - xz * dzc1) / Z
@@ -210,7 +209,7 @@ def planar_terms(x0, inc, fx, fy, cx, cy, width, height,
             if agree and _nearest(smooth, u, v) > 0:
                 gu = _tap(gxd, iu, iv, fu, fv, quad, u, v)
                 gv = _tap(gyd, iu, iv, fu, fv, quad, u, v)
-                # minus d(Z1): Z1 = B1x moves by (-c, -s, b1y) = (dzc0, dzc1, dzc2)
+                # minus d(Z1): Z1 = B1x moves by (-c, -s, B1y) = (dzc0, dzc1, dzc2)
                 jd[nd, 0] = gu * ju0 + gv * jv0 - dzc0
                 jd[nd, 1] = gu * ju1 + gv * jv1 - dzc1
                 jd[nd, 2] = gu * ju2 + gv * jv2 - dzc2
@@ -269,7 +268,7 @@ def planar_cost(x0, inc, fx, fy, cx, cy, width, height,
     for i in range(n):
         if not (sel_d[i] or sel_i[i]):
             continue
-        X, Y, Z, b1x, b1y = _move(x0[i, 0], x0[i, 1], x0[i, 2], inc, c, s)
+        X, Y, Z = _move(x0[i, 0], x0[i, 1], x0[i, 2], inc, c, s)
         ok = Z > 1e-3
         u = 0.0
         v = 0.0

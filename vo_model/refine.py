@@ -305,25 +305,24 @@ class _Level:
         self.k = k
         vv, uu, self.x0 = _back_project(depth0, k, stride, min_depth, max_depth)
         self.x0 = np.ascontiguousarray(self.x0, dtype=np.float64)
-        self.gray1 = self.depth1 = None
+        self.has_gray = gray0 is not None and gray1 is not None
+        self.has_depth = depth1 is not None
         self.tex = np.zeros(len(self.x0), bool)
         self.i0 = np.zeros(len(self.x0))
         # The kernels take arrays for every input; an absent modality's are 1x1 zeros.
         none = np.zeros((1, 1), np.float32)
         self._g1 = self._gx1 = self._gy1 = none
         self._d1 = self._qmin = self._qmax = self._smooth = self._gxd = self._gyd = none
-        if gray0 is not None and gray1 is not None:
+        if self.has_gray:
             g0 = gray0.astype(np.float32)
             mag = np.hypot(cv2.Sobel(g0, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(g0, cv2.CV_32F, 0, 1, ksize=3)) / 8.0
             self.tex = np.ascontiguousarray(mag[vv, uu] >= min_gradient)
             self.i0 = g0[vv, uu].astype(np.float64)
-            self.gray1 = gray1.astype(np.float32)
-            self._g1 = np.ascontiguousarray(self.gray1)
-            self._gx1 = np.ascontiguousarray(cv2.Sobel(self.gray1, cv2.CV_32F, 1, 0, ksize=3) / 8.0)
-            self._gy1 = np.ascontiguousarray(cv2.Sobel(self.gray1, cv2.CV_32F, 0, 1, ksize=3) / 8.0)
-        if depth1 is not None:
-            d1 = depth1.astype(np.float32)
-            self.depth1 = self._d1 = np.ascontiguousarray(d1)
+            self._g1 = np.ascontiguousarray(gray1, dtype=np.float32)
+            self._gx1 = np.ascontiguousarray(cv2.Sobel(self._g1, cv2.CV_32F, 1, 0, ksize=3) / 8.0)
+            self._gy1 = np.ascontiguousarray(cv2.Sobel(self._g1, cv2.CV_32F, 0, 1, ksize=3) / 8.0)
+        if self.has_depth:
+            d1 = self._d1 = np.ascontiguousarray(depth1, dtype=np.float32)
             self._qmin, self._qmax = _quad_extrema(d1)
             gy, gx = np.gradient(d1)
             self._gxd, self._gyd = np.ascontiguousarray(gx, np.float32), np.ascontiguousarray(gy, np.float32)
@@ -334,8 +333,7 @@ class _Level:
             hi = cv2.dilate(d1, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0.0)
             self._smooth = ((lo > 0) & (hi - lo <= 0.05 * lo)).astype(np.float32)
 
-    def normal_equations(self, inc: np.ndarray, mount_height: float, max_depth_diff: float
-                         ) -> dict[str, Any]:
+    def normal_equations(self, inc: np.ndarray, max_depth_diff: float) -> dict[str, Any]:
         """Huber-weighted Gauss-Newton terms at `inc`: 'hessian' (3x3, residuals scaled by their
         robust sigma), 'gradient' (3,), 'points' (points landing inside frame t+1),
         'inlier_fraction' (of those with a depth reading, the share within max_depth_diff),
@@ -344,13 +342,13 @@ class _Level:
         k = self.k
         hess, grad, points, inlier, sig_i, sig_d, sel_d, sel_i = planar_kernels.planar_terms(
             self.x0, np.asarray(inc, dtype=np.float64), k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height),
-            self.depth1 is not None, self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, self._smooth,
+            self.has_depth, self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, self._smooth,
             self._gxd, self._gyd, float(max_depth_diff), DEPTH_SIGMA_FLOOR,
-            self.gray1 is not None, self._g1, self._gx1, self._gy1, self.i0, self.tex, 0.5)
+            self.has_gray, self._g1, self._gx1, self._gy1, self.i0, self.tex, 0.5)
         return {"hessian": hess, "gradient": grad, "points": int(points), "inlier_fraction": float(inlier),
                 "sigma_i": float(sig_i), "sigma_d": float(sig_d), "sel_d": sel_d, "sel_i": sel_i}
 
-    def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any], mount_height: float) -> float:
+    def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any]) -> float:
         """The Huber cost at `inc` of the points and sigmas that `normal_equations` chose in
         `terms` (a point that leaves the image, or the depth image, costs what a 3-sigma residual
         costs)."""
@@ -691,7 +689,7 @@ class RGBDRefiner:
         if n_gn > 0:
             inc, converged = self._gauss_newton(levels, inc, gn_iters)
             aligned = aligned and converged
-        stats = levels[0].normal_equations(inc, p.mount_height, p.max_depth_diff)
+        stats = levels[0].normal_equations(inc, p.max_depth_diff)
         hess = stats["hessian"]
         if p.curvature_step is not None and stats["points"] >= 10:
             hess = self._profile_hessian(levels[0], inc, stats)
@@ -797,7 +795,7 @@ class RGBDRefiner:
         delta = np.full(3, np.inf)
         for lvl in reversed(range(len(iterations))):
             for _ in range(int(iterations[lvl])):
-                t = levels[lvl].normal_equations(inc, p.mount_height, p.max_depth_diff)
+                t = levels[lvl].normal_equations(inc, p.max_depth_diff)
                 hm = t["hessian"]
                 if t["points"] < 30 or not np.trace(hm) > 0:
                     return inc, False
@@ -826,13 +824,13 @@ class RGBDRefiner:
         hess = terms["hessian"]
         # Steps are given at the native focal length; the same image motion at the working size.
         steps = np.asarray(p.curvature_step, dtype=float) * (self.intrinsics.fx / self.work.fx)
-        c0 = level.robust_cost(inc, terms, p.mount_height)
+        c0 = level.robust_cost(inc, terms)
         scale = np.ones(3)
         for j in range(3):
             e = np.zeros(3)
             e[j] = steps[j]
-            curv = (level.robust_cost(inc + e, terms, p.mount_height)
-                    + level.robust_cost(inc - e, terms, p.mount_height) - 2.0 * c0) / steps[j] ** 2
+            curv = (level.robust_cost(inc + e, terms)
+                    + level.robust_cost(inc - e, terms) - 2.0 * c0) / steps[j] ** 2
             hjj = max(float(hess[j, j]), 1e-12)
             # A flat or concave profile (an unobserved direction) keeps 1e-4 of the information.
             scale[j] = math.sqrt(max(curv, 1e-4 * hjj) / hjj)

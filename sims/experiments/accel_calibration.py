@@ -27,8 +27,7 @@ import sys
 
 import numpy as np
 
-from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_tasks, write_report
-from sims.world.types import Split
+from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_fit_episodes, write_report
 
 __all__ = ["SIGMA_FLOOR", "fit_scale", "main"]
 
@@ -66,18 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     check_episode_args(ap, args)
     require_checkpoint(ap, "--checkpoint", args.checkpoint)
 
-    from sims.experiments.faults import NO_FAULTS
-    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizationMode, LocalizerSpec
-    from sims.nav.episodes import episode_list
-    from sims.world.config import SimConfig
 
     # Learned from the uncalibrated prior, with the odometry that calibrates it best.
-    spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, accel=True,
-                         accel_calibrated=False)
-    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
-    results = run_tasks([EpisodeTask(ep, spec, NO_FAULTS, SimConfig(), max_steps=args.max_steps) for ep in episodes],
-                        args)
+    results = run_fit_episodes(args, LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True,
+                                                   accel=True, accel_calibrated=False))
     scales = np.array([r.accel_scale for r in results])
     variances = np.array([np.diag(r.accel_scale_cov) for r in results])
     fits = {axis: fit_scale(scales[:, j], variances[:, j]) for j, axis in enumerate(("x", "y"))}

@@ -12,7 +12,7 @@ from sims.localization.factory import FUSION_BACKENDS
 from sims.nav.measures import MAX_EPISODE_STEPS
 
 __all__ = ["add_backend_arg", "add_fit_args", "check_episode_args", "fusion_backend", "require_checkpoint",
-           "run_tasks", "write_readme_section", "write_report"]
+           "run_fit_episodes", "run_tasks", "write_readme_section", "write_report"]
 
 
 def fusion_backend(text: str) -> str:
@@ -62,6 +62,21 @@ def run_tasks(tasks: list, args: argparse.Namespace) -> list:
         bar.update()
     bar.close()
     return results
+
+
+def run_fit_episodes(args: argparse.Namespace, spec, faults=None) -> list:
+    """The episodes `add_fit_args` named (--split, --episodes, --seed, --max-steps), each run with
+    localizer `spec` under `faults` (None: none) in the default world; their EpisodeResults in
+    list order."""
+    from sims.experiments.faults import NO_FAULTS
+    from sims.experiments.runner import EpisodeTask
+    from sims.nav.episodes import episode_list
+    from sims.world.config import SimConfig
+    from sims.world.types import Split
+
+    faults = NO_FAULTS if faults is None else faults
+    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
+    return run_tasks([EpisodeTask(ep, spec, faults, SimConfig(), max_steps=args.max_steps) for ep in episodes], args)
 
 
 def write_report(out: str | Path | None, report: dict) -> None:

@@ -33,8 +33,7 @@ import sys
 
 import numpy as np
 
-from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_tasks, write_report
-from sims.world.types import Split
+from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_fit_episodes, write_report
 
 __all__ = ["refined_errors", "refined_at_floor", "fit_floors", "step_figures", "depth_fit", "main"]
 
@@ -117,17 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     require_checkpoint(ap, "--checkpoint", args.checkpoint)
 
     from sims.experiments.faults import Faults, Modality
-    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizationMode, LocalizerSpec
-    from sims.nav.episodes import episode_list
-    from sims.world.config import SimConfig
 
     # The floors are fitted against the pair-level covariance: the episodes run without them.
     spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, refine_floors=False)
-    faults = Faults(drop=frozenset(Modality(m) for m in args.drop))
-    episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
-    results = run_tasks([EpisodeTask(ep, spec, faults, SimConfig(), max_steps=args.max_steps) for ep in episodes],
-                        args)
+    results = run_fit_episodes(args, spec, Faults(drop=frozenset(Modality(m) for m in args.drop)))
     report: dict[str, object] = {"split": args.split, "seed": args.seed, "episodes": len(results),
                                  "drop": sorted(args.drop), "modes": {}}
     print(f"{len(results)} {args.split} episodes (seed {args.seed}), drop: {', '.join(args.drop) or 'none'}; "

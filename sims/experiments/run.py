@@ -66,15 +66,15 @@ def build_parser() -> argparse.ArgumentParser:
                          "where the depth residual reached its floor (the kind of alignment that is often "
                          "far off), none keeps the pair-level covariance. Default auto, which is none: with "
                          "the accelerometer's scale-factor state fused+refine+accel is honest without floors "
-                         "(30 val episodes: averaged NEES in its band on 87 %% of steps, each axis within 2 "
-                         "sigma on >= 92 %%; the depth-fit floors make it conservative, NEES 2.3, and cost "
+                         "(30 val episodes: averaged NEES in its band on 82 %% of steps, each axis within 2 "
+                         "sigma on >= 89 %%; the depth-fit floors made it conservative, NEES 2.3, and cost "
                          "S 1.00 -> 0.99 on 100), and without the accelerometer they cost S 0.95 -> 0.89")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
-                            "every action boundary (the default: S 0.22 -> 0.46 for wheel_imu, 0.66 -> 0.78 "
-                            "for fused --no-refine, 0.95 -> 1.00 for fused on the 100 val episodes; the "
-                            "other modes ignore it)")
+                            "every action boundary (the default, with the base's calibrated scale prior: S "
+                            "0.22 -> 0.75 for wheel_imu, 0.66 -> 0.82 for fused --no-refine, 0.95 -> 1.00 for "
+                            "fused on the 100 val episodes; the other modes ignore it)")
     accel.add_argument("--no-accel", dest="accel", action="store_false",
                        help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -172,20 +172,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.accel is not None:
             return args.accel
         # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.22 ->
-        # 0.46, fused 0.66 -> 0.78, fused+refine 0.95 -> 1.00 (with its scale-factor state).
+        # 0.75, fused 0.66 -> 0.82, fused+refine 0.95 -> 1.00.
         return True
 
     def floors(mode: LocalizationMode) -> str:
-        if mode is not LocalizationMode.FUSED or args.no_refine:
+        # auto is none (README, "Fused with the geometric refinement"): with the accelerometer the
+        # refined steps' own covariance is honest in the loop (averaged NEES in band on 82 % of
+        # steps on 30 val episodes), the depth-fit floors only made it conservative (NEES 2.3) for
+        # one episode less (S 1.00 -> 0.99 on 100); without the accelerometer they cost 0.95 -> 0.89.
+        if mode is not LocalizationMode.FUSED or args.no_refine or args.refine_floors == "auto":
             return "none"
-        if args.refine_floors != "auto":
-            return args.refine_floors
-        # Measured (README, "Fused with the geometric refinement"): with the accelerometer and its
-        # scale-factor state the refined steps' own covariance is honest in the loop (averaged
-        # NEES in band on 87 % of steps on 30 val episodes) and the depth-fit floors only make it
-        # conservative (NEES 2.3) for one episode less (S 1.00 -> 0.99 on 100); without the
-        # accelerometer they cost S 0.95 -> 0.89.
-        return "none"
+        return args.refine_floors
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
                                            accel=uses_accel(mode),

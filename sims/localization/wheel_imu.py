@@ -31,9 +31,10 @@ class AccelCalibration(NamedTuple):
 # The base's accelerometer scale, learned by the estimator itself on RGB-D episodes (where the
 # refined VO calibrates it) and carried over as the prior of every later episode, as a robot keeps
 # its IMU calibration: `python -m sims.experiments.accel_calibration --split train --episodes 40
-# --seed 1 --workers 2` (results/accel_calibration/train.json). The forward value is mostly the
-# base's pitch under acceleration (gravity leaking in); the lateral axis is never excited by a
-# differential-drive base, so it keeps the uncalibrated prior's mean.
+# --seed 1 --workers 2` (results/accel_calibration/train.json). Both axes' values are mostly the
+# base's pitch and roll under acceleration (gravity leaking in, g * 0.005 per m/s^2 in the
+# simulator); `sigma` is the forward axis' spread from one unit to the next (the lateral fit's
+# is smaller).
 ACCEL_CALIBRATION = AccelCalibration(scale=(0.0475, 0.0470), sigma=0.0103)
 
 
@@ -80,8 +81,9 @@ def estimator_config_for(sim_config: SimConfig | None = None, backend: str = "ek
     tilt = imu.gravity * imu.floor_tilt_std
     turn_change = 2.0 * tilt * math.sin(sim.robot.turn_step / 2.0)
     accel_walk = math.hypot(imu.accel_bias_walk, turn_change / math.sqrt(sim.robot.step_duration))
-    scale = {} if accel_calibration is None or not imu.noise_enabled else {"accel_scale_prior": tuple(accel_calibration.scale),
-                                                  "accel_scale_sigma": accel_calibration.sigma}
+    scale = {}
+    if accel_calibration is not None and imu.noise_enabled:
+        scale = {"accel_scale_prior": tuple(accel_calibration.scale), "accel_scale_sigma": accel_calibration.sigma}
     return EstimatorConfig(backend=backend, **scale,
                            accel_noise_density=max(accel_density, 1e-6),
                            accel_bias_sigma=max(math.hypot(imu.accel_bias_init_std, math.sqrt(2.0) * tilt), 1e-6),

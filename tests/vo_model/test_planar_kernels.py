@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("cv2")
 pytest.importorskip("numba")
 
-from tests.vo_model.test_refine import MOUNT, pair  # noqa: E402
+from tests.vo_model.test_refine import pair  # noqa: E402
 from vo_model import planar_kernels as pk  # noqa: E402
 from vo_model.refine import (  # noqa: E402
     DEPTH_SIGMA_FLOOR,
@@ -94,13 +94,13 @@ def test_gradient_is_the_derivative_of_the_robust_cost(k, inc):
     cost of the same points and sigmas."""
     level = _smooth_level(k)
     at = np.asarray(inc, dtype=float)
-    terms = level.normal_equations(at, MOUNT, 0.15)
+    terms = level.normal_equations(at, 0.15)
     assert terms["sel_d"].sum() > 3000 and terms["sel_i"].sum() > 3000
     fd = np.zeros(3)
     for j in range(3):
         e = np.zeros(3)
         e[j] = 1e-5
-        fd[j] = (level.robust_cost(at + e, terms, MOUNT) - level.robust_cost(at - e, terms, MOUNT)) / 2e-5
+        fd[j] = (level.robust_cost(at + e, terms) - level.robust_cost(at - e, terms)) / 2e-5
     np.testing.assert_allclose(terms["gradient"], fd, rtol=0.03)
 
 
@@ -110,7 +110,7 @@ def test_gauss_newton_step_recovers_a_small_offset(k):
     level = _level(k, tuple(truth))
     at = truth + np.array([0.01, -0.01, math.radians(0.3)])
     for _ in range(3):
-        t = level.normal_equations(at, MOUNT, 0.15)
+        t = level.normal_equations(at, 0.15)
         at = at - np.linalg.solve(t["hessian"], t["gradient"])
     assert np.hypot(*(at[:2] - truth[:2])) < 2e-3
     assert abs(math.degrees(at[2] - truth[2])) < 0.05
@@ -124,13 +124,13 @@ def test_terms_without_depth_or_grey(k):
     g0 = cv2.cvtColor(f0.rgb, cv2.COLOR_RGB2GRAY)
     g1 = cv2.cvtColor(f1.rgb, cv2.COLOR_RGB2GRAY)
     only_depth = _Level(k, f0.depth, None, None, f1.depth, 1, 3.0, 0.1, 10.0)
-    t = only_depth.normal_equations(np.array([0.25, 0.0, 0.0]), MOUNT, 0.15)
+    t = only_depth.normal_equations(np.array([0.25, 0.0, 0.0]), 0.15)
     assert t["sel_i"].sum() == 0 and t["sigma_i"] == 0.0 and t["sel_d"].sum() > 1000
     only_grey = _Level(k, f0.depth, g0, g1, None, 1, 3.0, 0.1, 10.0)
-    t = only_grey.normal_equations(np.array([0.25, 0.0, 0.0]), MOUNT, 0.15)
+    t = only_grey.normal_equations(np.array([0.25, 0.0, 0.0]), 0.15)
     assert t["sel_d"].sum() == 0 and t["inlier_fraction"] == 0.0 and t["sel_i"].sum() > 1000
     # a motion that takes every point out of view: no terms at all
-    t = only_grey.normal_equations(np.array([0.0, 0.0, math.pi]), MOUNT, 0.15)
+    t = only_grey.normal_equations(np.array([0.0, 0.0, math.pi]), 0.15)
     assert t["points"] < 10 and not t["hessian"].any()
 
 
