@@ -69,6 +69,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "(30 val episodes: averaged NEES in its band on 82 %% of steps, each axis within 2 "
                          "sigma on >= 89 %%; the depth-fit floors made it conservative, NEES 2.3, and cost "
                          "S 1.00 -> 0.99 on 100), and without the accelerometer they cost S 0.95 -> 0.89")
+    ap.add_argument("--refine-rgb-only", action="store_true",
+                    help="fused: also align frame pairs without depth (depth dropped or failed) "
+                         "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
+                         "as it is (100 val episodes with depth dropped: S 0.82 without the alignment, "
+                         "0.79 with it)")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -107,6 +112,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--drop-at must be >= 0")
     if args.refine_floors not in ("auto", "none") and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-floors needs fused among --localization, with the refinement (no --no-refine)")
+    if args.refine_rgb_only and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if any(m in VO_MODES for m in modes):
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
     try:
@@ -186,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
 
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
                                            accel=uses_accel(mode),
-                                           refine_floors=floors(mode)),
+                                           refine_floors=floors(mode),
+                                           refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

@@ -49,7 +49,9 @@ class ExperimentRow:
     are the paper's); `accel`: WHEEL_IMU and FUSED also fuse the accelerometer with zero-velocity
     updates at the action boundaries ("+accel"; the paper's rows have no accelerometer);
     `floors`: the refinement's covariance with the loop's floors (`RefineFloors`; "+depthfit" for
-    DEPTH_FIT, "+floors" for GLOBAL; NONE, the pair-level calibration, by default)."""
+    DEPTH_FIT, "+floors" for GLOBAL; NONE, the pair-level calibration, by default); `rgb_only`:
+    the refinement also aligns pairs without depth ("+rgbalign"; by default the RGB-only VOT is
+    fused as it is)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
@@ -57,12 +59,13 @@ class ExperimentRow:
     refine: bool = False
     accel: bool = False
     floors: RefineFloors = RefineFloors.NONE
+    rgb_only: bool = False
 
     @property
     def name(self) -> str:
         suffix = {RefineFloors.NONE: "", RefineFloors.GLOBAL: "+floors", RefineFloors.DEPTH_FIT: "+depthfit"}
-        parts = [self.mode.value + ("+refine" if self.refine else "") + ("+accel" if self.accel else "")
-                 + suffix[self.floors]]
+        parts = [self.mode.value + ("+refine" if self.refine else "") + ("+rgbalign" if self.rgb_only else "")
+                 + ("+accel" if self.accel else "") + suffix[self.floors]]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -87,8 +90,10 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     and fused+refine x {nothing, RGB, depth dropped}; the action token alone (vo (inv) with all
     vision dropped: the paper's "blind + act"); then vo and fused per ablation model; then
     wheel_imu, fused and fused+refine with the accelerometer (wheel_imu+accel is also fused+accel
-    with all vision dropped), fused+refine+accel with RGB or depth dropped; last fused+refine with the depth-fit floors, without and with the
-    accelerometer.
+    with all vision dropped), fused+refine+accel with RGB or depth dropped, and with depth dropped
+    also aligning the RGB-only pairs (`rgb_only`); last fused+refine with the depth-fit
+    floors, without and with the accelerometer. The fused+refine rows without the accelerometer
+    align RGB-only pairs freely (with depth dropped the default would make them fused's rows).
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
     the two give identical estimates)."""
@@ -97,7 +102,10 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     for model in (m for m in models if m not in ABLATIONS):
         for mode in (LocalizationMode.VO, LocalizationMode.FUSED):
             rows.extend(ExperimentRow(mode, drop, model) for drop in VISION_DROPS)
-        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, model, refine=True) for drop in VISION_DROPS)
+        # Depth dropped, the default refinement aligns nothing (the row would be fused's): these
+        # rows align the RGB-only pairs freely, as the refinement first did.
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, model, refine=True, rgb_only=Modality.DEPTH in drop)
+                    for drop in VISION_DROPS)
     if "inv" in models:
         rows.append(ExperimentRow(LocalizationMode.VO, ALL_VISION, "inv"))
     for model in (m for m in models if m in ABLATIONS):
@@ -107,9 +115,12 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     if "inv" in models:
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=refine, accel=True)
                     for refine in (False, True))
-        # What the default system (sims/run.py's fused) does when a modality is missing.
+        # What the default system (sims/run.py's fused) does when a modality is missing, and with
+        # depth missing what the RGB-only alignment would do instead.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True)
                     for drop in VISION_DROPS[1:])
+        rows.append(ExperimentRow(LocalizationMode.FUSED, frozenset({Modality.DEPTH}), "inv", refine=True,
+                                  accel=True, rgb_only=True))
         # The refinement with the depth-fit floors on its covariance (opt-in in the localizer).
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=True, accel=accel,
                                   floors=RefineFloors.DEPTH_FIT) for accel in (False, True))
@@ -373,7 +384,8 @@ def main(argv: list[str] | None = None) -> int:
         for row in rows:
             if (row.name, ep.episode_id) not in done and not args.no_run:
                 spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
-                                     refine=row.refine, accel=row.accel, refine_floors=row.floors)
+                                     refine=row.refine, accel=row.accel, refine_floors=row.floors,
+                                     refine_rgb_only=row.rgb_only)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:

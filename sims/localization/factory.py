@@ -41,7 +41,9 @@ class LocalizerSpec:
     fuse the accelerometer with zero-velocity updates at the action boundaries (`accel`; False:
     gyro and wheels only, as the paper's rows), with this base's calibrated scale-factor prior
     (`accel_calibrated`, `sims.localization.wheel_imu.ACCEL_CALIBRATION`; False: the estimator's
-    uncalibrated prior, what `sims.experiments.accel_calibration` learns it from)."""
+    uncalibrated prior, what `sims.experiments.accel_calibration` learns it from), and whether
+    the refinement also aligns frame pairs without depth (`refine_rgb_only`; False: the RGB-only
+    VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -50,6 +52,7 @@ class LocalizerSpec:
     accel: bool = False
     refine_floors: RefineFloors | bool = RefineFloors.NONE
     accel_calibrated: bool = True
+    refine_rgb_only: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -58,7 +61,7 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -118,5 +121,5 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                               env.config, spec.backend,
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera, floors=spec.refine_floors)
+                          refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
                           if spec.refines else None, accel=spec.accel)

@@ -1,6 +1,8 @@
 """The geometric refinement of a VO step: a dense RGB-D alignment (`vo_model.refine`) started at
 the VOT's translation and the gyro's integrated yaw (the VOT's yaw without a gyro), on the frames
-the VOT itself used. What `FusedLocalizer` fuses by default whenever a frame pair allows it.
+the VOT itself used. What `FusedLocalizer` fuses by default whenever a frame pair has depth (RGB-D
+or depth alone); pairs with RGB alone are fused as the VOT gives them unless `rgb_only` is asked
+for (`StepRefiner.applies` says why).
 
 Frames: increments are the body at t1 in the body frame at t0 (REP-103; metres, radians).
 """
@@ -139,24 +141,38 @@ class StepRefiner:
 
     `camera`: the intrinsics the frames were rendered with; `floors`: which loop floors the
     covariance carries (`RefineFloors` or a bool; GLOBAL goes into the calibration of
-    `loop_params`, DEPTH_FIT adds each result's `step_floors` in quadrature); `params`: a
-    `vo_model.refine.RefineParams` to use instead of `loop_params(floors=floors)`. Needs OpenCV
-    (in the `sim` and `refine` extras)."""
+    `loop_params`, DEPTH_FIT adds each result's `step_floors` in quadrature); `rgb_only`: also
+    align pairs without depth (photometric alignment on the floor-plane prior; off by default,
+    see `applies`); `params`: a `vo_model.refine.RefineParams` to use instead of
+    `loop_params(floors=floors)`. Needs OpenCV (in the `sim` and `refine` extras)."""
 
     def __init__(self, camera: CameraIntrinsics, params: Any | None = None,
-                 floors: RefineFloors | bool = RefineFloors.NONE) -> None:
+                 floors: RefineFloors | bool = RefineFloors.NONE, rgb_only: bool = False) -> None:
         from vo_model.refine import RGBDRefiner, require_cv2
 
+        if not isinstance(rgb_only, bool):
+            raise TypeError(f"rgb_only must be a bool, got {rgb_only!r}")
         require_cv2().setNumThreads(1)  # one episode per process; workers scale across cores
         self.floors = RefineFloors.of(floors)
+        self.rgb_only = rgb_only
         self._refiner = RGBDRefiner(camera, params if params is not None else loop_params(floors=self.floors))
         self.attempts = 0
         self.accepted = 0
 
+    def applies(self, modalities: tuple[str, ...]) -> bool:
+        """Whether a frame pair with these image `modalities` is aligned: with depth (RGB-D or
+        depth alone) always, with RGB alone only when `rgb_only`. Without depth the alignment
+        rests on the floor-plane prior and barely improves on the RGB-only VOT (FORWARD MAE 3.8 /
+        5.5 cm against 4.0 / 5.5 on the 600 val pairs) while its yaw (0.8 deg) is worse than the
+        gyro's start (0.1 deg); in the loop it cost: 100 val episodes with depth dropped, S 0.82
+        without it, 0.79 with it; 40 train episodes (seed 1) 0.85 against 0.70 (README)."""
+        return "depth" in modalities or (self.rgb_only and "rgb" in modalities)
+
     def refine(self, step: StepResult, prev_obs: Observation, modalities: tuple[str, ...],
                vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> RefinedStep:
         """Align frame t (`prev_obs`) to frame t+1 (`step.obs`) using the image `modalities` the
-        VOT saw, from the VOT's translation and `gyro_yaw` (rad; None: the VOT's yaw)."""
+        VOT saw, from the VOT's translation and `gyro_yaw` (rad; None: the VOT's yaw). Aligns
+        whatever pair it is given; `FusedLocalizer` asks `applies` first."""
         from vo_model.refine import RGBDFrame, start_guess
 
         guess, guess_cov = start_guess(np.asarray(vo_mean, float), np.asarray(vo_cov, float), gyro_yaw)

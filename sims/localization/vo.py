@@ -120,8 +120,9 @@ class FusedLocalizer(WheelImuLocalizer):
 
     With a `refiner` (`sims.localization.refined.StepRefiner`), each step's VOT increment is the
     start of a dense RGB-D alignment of the same frame pair (from the VOT's translation and the
-    bias-corrected gyro yaw); the aligned increment and its covariance are fused in its place when
-    the alignment's own failure check passes, the VOT's otherwise."""
+    bias-corrected gyro yaw) whenever the refiner `applies` to the pair's modalities (by default
+    pairs with depth); the aligned increment and its covariance are fused in its place when the
+    alignment's own failure check passes, the VOT's otherwise."""
 
     name = "fused"
 
@@ -164,7 +165,7 @@ class FusedLocalizer(WheelImuLocalizer):
         """The aligned increment and covariance of this step, or None when the alignment is not
         possible or its failure check fires."""
         self.last_refined = None
-        if self.refiner is None or not self.front_end.last_modalities:
+        if self.refiner is None or not self.refiner.applies(self.front_end.last_modalities):
             return None
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
         r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw)

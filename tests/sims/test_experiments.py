@@ -18,20 +18,24 @@ ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 def test_default_rows_cover_the_table():
     names = [r.name for r in default_rows()]
     assert names[:3] == ["oracle", "blind", "wheel_imu"]
-    assert len(names) == 35 and len(set(names)) == 35
+    assert len(names) == 36 and len(set(names)) == 36
     assert "vo (noinv) - depth" in names and "fused (inv)" in names and "fused+refine (noinv) - rgb" in names
     # The paper's claims: the action token alone, then vo and fused per ablation model.
     assert names[21:28] == ["vo (inv) - depth+rgb", "vo (noact)", "fused (noact)", "vo (depth)",
                             "fused (depth)", "vo (rgb)", "fused (rgb)"]
+    # Depth dropped, the refinement rows without the accelerometer align the RGB-only pairs.
+    assert "fused+refine+rgbalign (inv) - depth" in names and "fused+refine (inv) - depth" not in names
     # The accelerometer: wheel_imu (= fused with all vision gone), fused and fused+refine, the
-    # latter with RGB or depth dropped too.
-    assert names[28:33] == ["wheel_imu+accel", "fused+accel (inv)", "fused+refine+accel (inv)",
-                            "fused+refine+accel (inv) - rgb", "fused+refine+accel (inv) - depth"]
+    # latter with RGB or depth dropped too, and with depth dropped aligning RGB alone.
+    assert names[28:34] == ["wheel_imu+accel", "fused+accel (inv)", "fused+refine+accel (inv)",
+                            "fused+refine+accel (inv) - rgb", "fused+refine+accel (inv) - depth",
+                            "fused+refine+rgbalign+accel (inv) - depth"]
     # The refinement with the depth-fit floors (RefineFloors.DEPTH_FIT), without and with the accelerometer.
-    assert names[33:] == ["fused+refine+depthfit (inv)", "fused+refine+accel+depthfit (inv)"]
+    assert names[34:] == ["fused+refine+depthfit (inv)", "fused+refine+accel+depthfit (inv)"]
     assert [r.floors.value for r in default_rows()].count("depth_fit") == 2
-    assert [r.accel for r in default_rows()].count(True) == 6
-    assert [r.name for r in default_rows(("inv",))][-8] == "vo (inv) - depth+rgb"
+    assert [r.accel for r in default_rows()].count(True) == 7
+    assert [r.rgb_only for r in default_rows()].count(True) == 3
+    assert [r.name for r in default_rows(("inv",))][-9] == "vo (inv) - depth+rgb"
     assert [r.name for r in default_rows(("noinv", "rgb"))][-3:] == ["vo (rgb)", "fused (rgb)",
                                                                      "wheel_imu+accel"]
     assert [r.refine for r in default_rows(("inv",)) if r.name.startswith("fused") and not r.accel] == [False] * 3 + [True] * 4

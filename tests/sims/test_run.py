@@ -86,10 +86,25 @@ def test_refine_floors_reach_the_fused_localizer(tmp_path):
     assert ate["auto"] == ate["off"] != ate["explicit"]
 
 
+def test_refine_rgb_only_aligns_when_depth_is_dropped(tmp_path):
+    """Depth dropped, fused aligns nothing by default (the RGB-only VOT is fused as it is) and
+    every RGB-only pair with --refine-rgb-only."""
+    pytest.importorskip("cv2")
+    common = ["--episodes", "1", "--max-steps", "6", "--localization", "fused", "--no-plots", "--drop", "depth"]
+    assert run_cli.main(common + ["--out", str(tmp_path / "default")]) == 0
+    assert run_cli.main(common + ["--refine-rgb-only", "--out", str(tmp_path / "rgb")]) == 0
+    default, rgb = (json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]
+                    for d in ("default", "rgb"))
+    assert default["health"]["refine"] == {"accepted": 0, "rejected": 0, "late": 0}
+    counts = rgb["health"]["refine"]
+    assert 5 <= counts["accepted"] + counts["rejected"] <= rgb["num_steps"]
+
+
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
                                   ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"],
                                   ["--refine-floors", "depth_fit", "--localization", "oracle"],
-                                  ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"]])
+                                  ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"],
+                                  ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)

@@ -115,25 +115,51 @@ def test_fused_refuses_a_bad_vo_inflation_before_loading_the_model(inflation):
 
 
 
-@pytest.mark.parametrize("drop", ["", "rgb", "rgb,depth"])
-def test_fused_refines_each_vo_step_it_can(env, checkpoint, drop):
-    """By default fused aligns every frame pair the VOT saw; each alignment is counted as
-    accepted or rejected by its own check, and a rejected one falls back to the VOT's increment,
-    so VO is fused on every step that has an image pair. Without any image there is nothing to
-    align; with refine=False the refinement never runs."""
+@pytest.mark.parametrize("drop,rgb_only,aligned", [("", False, True), ("rgb", False, True), ("depth", False, False),
+                                                   ("depth", True, True), ("rgb,depth", True, False)])
+def test_fused_refines_each_vo_step_it_can(env, checkpoint, drop, rgb_only, aligned):
+    """By default fused aligns every frame pair with depth the VOT saw (RGB-only pairs only with
+    `refine_rgb_only`); each alignment is counted as accepted or rejected by its own check, and
+    a rejected one falls back to the VOT's increment, so VO is fused on every step that has an
+    image pair. Without any image there is nothing to align; with refine=False the refinement
+    never runs."""
     pytest.importorskip("cv2")
     ep = episode_list(Split.VAL, 1, seed=3)[0]
-    r = run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint)),
+    r = run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint),
+                                           refine_rgb_only=rgb_only),
                     Faults(drop=parse_drop(drop)), max_steps=8)
     n = len(r.vo_cov)
     refine = r.health["refine"]
-    expected = 0 if drop == "rgb,depth" else n
-    assert refine["accepted"] + refine["rejected"] == expected
+    assert refine["accepted"] + refine["rejected"] == (n if aligned else 0)
     vo = r.health.get("vo", {"accepted": 0, "rejected": 0})
-    assert vo["accepted"] + vo["rejected"] == expected
+    assert vo["accepted"] + vo["rejected"] == (0 if drop == "rgb,depth" else n)
     plain = run_episode(env, ep, LocalizerSpec(LocalizationMode.FUSED, checkpoint=str(checkpoint), refine=False),
                         Faults(drop=parse_drop(drop)), max_steps=8)
     assert "refine" not in plain.health
+
+
+def test_step_refiner_aligns_rgb_only_pairs_only_when_asked(env):
+    """`applies`: pairs with depth always, RGB-only pairs with rgb_only; the option changes
+    nothing for a pair with depth (same increment and covariance)."""
+    pytest.importorskip("cv2")
+    from sims.localization.refined import StepRefiner, integrated_gyro_yaw
+    from sims.world.types import Action
+
+    default, rgb_only = StepRefiner(env.camera), StepRefiner(env.camera, rgb_only=True)
+    assert not default.applies(("rgb",)) and rgb_only.applies(("rgb",))
+    assert all(s.applies(m) for s in (default, rgb_only) for m in (("depth",), ("rgb", "depth")))
+    assert not any(s.applies(()) for s in (default, rgb_only))
+    with pytest.raises(TypeError, match="rgb_only must be a bool"):
+        StepRefiner(env.camera, rgb_only="yes")
+    obs = env.reset(episode_list(Split.VAL, 1, seed=3)[0])
+    step = env.step(Action.FORWARD)
+    vo_mean = np.asarray(step.true_delta, float) + (0.02, -0.02, 0.01)
+    vo_cov = np.diag([0.03 ** 2, 0.04 ** 2, 0.02 ** 2])
+    a, b = (s.refine(step, obs, ("rgb", "depth"), vo_mean, vo_cov, integrated_gyro_yaw(step))
+            for s in (default, rgb_only))
+    assert a.mode == "rgbd"
+    np.testing.assert_array_equal(a.increment, b.increment)
+    np.testing.assert_array_equal(a.cov, b.cov)
 
 
 def test_integrated_gyro_yaw_is_the_trapezoid_minus_the_bias():
