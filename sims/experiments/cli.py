@@ -11,8 +11,8 @@ from sims.executor import add_executor_args, check_executor_args
 from sims.localization.factory import FUSION_BACKENDS
 from sims.nav.measures import MAX_EPISODE_STEPS
 
-__all__ = ["add_backend_arg", "add_fit_args", "check_episode_args", "fusion_backend", "require_checkpoint",
-           "run_fit_episodes", "run_tasks", "write_readme_section", "write_report"]
+__all__ = ["add_backend_arg", "add_fit_args", "check_episode_args", "fusion_backend", "parse_fit_args",
+           "require_checkpoint", "run_fit_episodes", "run_tasks", "write_readme_section", "write_report"]
 
 
 def fusion_backend(text: str) -> str:
@@ -45,6 +45,15 @@ def add_fit_args(ap: argparse.ArgumentParser, episodes: int = 40) -> None:
     ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
     add_executor_args(ap, "episode")
     ap.add_argument("--out", default=None, help="JSON file to write (default: print only)")
+
+
+def parse_fit_args(ap: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """`argv` parsed by `ap` (built with `add_fit_args`), the episode arguments checked and the
+    VOT checkpoint required (each failure an argparse error)."""
+    args = ap.parse_args(argv)
+    check_episode_args(ap, args)
+    require_checkpoint(ap, "--checkpoint", args.checkpoint)
+    return args
 
 
 def run_tasks(tasks: list, args: argparse.Namespace) -> list:

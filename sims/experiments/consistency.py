@@ -32,7 +32,7 @@ import numpy as np
 from fusion import se2
 from fusion.metrics import chi2_band, nees
 from sims.executor import add_executor_args
-from sims.experiments.cli import (add_backend_arg, check_episode_args, require_checkpoint,
+from sims.experiments.cli import (add_backend_arg, check_episode_args, require_checkpoint, run_tasks,
                                   write_readme_section)
 from sims.localization import LocalizationMode
 from sims.world.types import Split
@@ -180,10 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     if mode is LocalizationMode.FUSED:
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
 
-    from tqdm import tqdm
-
-    from sims.executor import run_unordered
-    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizerSpec
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
@@ -194,14 +191,9 @@ def main(argv: list[str] | None = None) -> int:
                          accel=args.accel, refine_floors=args.refine_floors)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     tasks = [EpisodeTask(ep, spec, sim_config=SimConfig(), max_steps=args.max_steps) for ep in episodes]
-    runs: list = [None] * len(tasks)  # in episode order, so the figures do not depend on timing
-    success = [0.0] * len(tasks)
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    for i, r in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
-        runs[i] = (start_frame_errors(r.start, r.true_path, r.est_path), r.est_cov)
-        success[i] = r.metrics.success
-        bar.update()
-    bar.close()
+    results = run_tasks(tasks, args)  # in episode order, so the figures do not depend on timing
+    runs = [(start_frame_errors(r.start, r.true_path, r.est_path), r.est_cov) for r in results]
+    success = [r.metrics.success for r in results]
     report = consistency(runs)
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
             + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors])

@@ -33,7 +33,7 @@ import sys
 
 import numpy as np
 
-from sims.experiments.cli import add_fit_args, check_episode_args, require_checkpoint, run_fit_episodes, write_report
+from sims.experiments.cli import add_fit_args, parse_fit_args, run_fit_episodes, write_report
 
 __all__ = ["refined_errors", "refined_at_floor", "fit_floors", "step_figures", "depth_fit", "main"]
 
@@ -110,10 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    check_episode_args(ap, args)
-    require_checkpoint(ap, "--checkpoint", args.checkpoint)
+    args = parse_fit_args(build_parser(), argv)
 
     from sims.experiments.faults import Faults, Modality
     from sims.localization import LocalizationMode, LocalizerSpec

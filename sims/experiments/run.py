@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from sims.executor import add_executor_args
-from sims.experiments.cli import add_backend_arg
+from sims.experiments.cli import add_backend_arg, run_tasks
 from sims.experiments.columns import COLUMNS
 from sims.localization import VO_MODES, LocalizationMode
 from sims.world.types import Split
@@ -158,13 +158,10 @@ def summarize(results) -> dict[str, dict[str, float]]:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from tqdm import tqdm
-
     from sims.world.config import SimConfig
     from sims.nav.episodes import episode_list
-    from sims.executor import run_unordered
     from sims.experiments.faults import Faults
-    from sims.experiments.runner import EpisodeTask, run_task
+    from sims.experiments.runner import EpisodeTask
     from sims.localization import LocalizerSpec
     from sims.world.scene import scene_geometry
 
@@ -200,12 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    results = [None] * len(tasks)
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", file=sys.stderr)
-    for index, result in run_unordered(run_task, tasks, args.executor, args.workers, args.ray_address):
-        results[index] = result
-        bar.update()
-    bar.close()
+    results = run_tasks(tasks, args)
     summary = summarize(results)
     report = {"split": args.split, "seed": args.seed, "episodes": args.episodes,
               "drop": sorted(m.value for m in args.drop_set), "drop_at": args.drop_at,
