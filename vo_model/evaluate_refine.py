@@ -9,7 +9,9 @@ error dx / dy (cm) and dyaw (deg), "fail" % (error > 10 cm or > 5 deg), the rate
 failure check flags a pair, the 2-sigma coverage per axis and the mean NEES of the refined
 covariance (over the pairs the check passes; ideal 0.954 and 3), and milliseconds a pair. The
 "start" rows are the VOT + gyro guess itself; the "used" rows take the refinement where its check
-passes and the start elsewhere, which is what a localizer would fuse.
+passes and the start elsewhere, which is what a localizer would fuse. With --start-depth-only the
+VOT of an RGB-D pair's start sees depth alone, and a flagged pair falls back to the VOT on both
+modalities (what the navigation loop's fused does).
 
 --calibrate prints the covariance factors of `vo_model.refine.DEFAULT_COV_CALIBRATION` fitted on
 the given data (use a train-split collection, never the one you report).
@@ -97,9 +99,12 @@ def vot_predictions(model: Any, data: Any, modalities: Sequence[str], batch_size
 
 
 def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyro: bool = True,
-        gyro_std: float | None = None, progress: bool = True) -> dict[str, dict[str, np.ndarray]]:
+        gyro_std: float | None = None, progress: bool = True, start_depth_only: bool = False
+        ) -> dict[str, dict[str, np.ndarray]]:
     """Per mode: arrays of start, start_cov, refined, cov, ok, reason, seconds, and the VOT's
-    seconds a pair."""
+    seconds a pair. `start_depth_only`: on RGB-D pairs the VOT of the start sees depth alone (RGB
+    goes to the alignment only) and a flagged pair falls back to the VOT on both ("fallback"), as
+    the navigation loop's fused does; otherwise the fallback is the start."""
     from .refine import GYRO_YAW_STD, RGBDFrame, PinholeIntrinsics, RGBDRefiner, start_guess
 
     w, h = data.frame_size
@@ -109,10 +114,19 @@ def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyr
     out: dict[str, dict[str, np.ndarray]] = {}
     for mode in modes:
         mods = SUBSETS[mode]
+        std = GYRO_YAW_STD if gyro_std is None else gyro_std
         vm, vc, vsec = vot_predictions(model, data, mods)
-        guess, gcov = start_guess(vm, vc, gyro, GYRO_YAW_STD if gyro_std is None else gyro_std)
+        fallback, fallback_cov = start_guess(vm, vc, gyro, std)
+        guess, gcov = fallback, fallback_cov
+        if start_depth_only and len(mods) > 1:
+            # The alignment starts from the depth-only VOT; a flagged pair falls back to the VOT
+            # on both modalities, as in the loop.
+            vm, vc, vsec_d = vot_predictions(model, data, ("depth",))
+            vsec += vsec_d
+            guess, gcov = start_guess(vm, vc, gyro, std)
         n = len(data)
         res = {"vot": vm, "vot_cov": vc, "start": guess, "start_cov": gcov,
+               "fallback": fallback, "fallback_cov": fallback_cov,
                "refined": np.zeros((n, 3)), "cov": np.zeros((n, 3, 3)), "ok": np.zeros(n, bool),
                "mode": np.empty(n, object), "reason": np.empty(n, object), "seconds": np.zeros(n),
                "vot_seconds": np.array(vsec)}
@@ -166,8 +180,8 @@ def metrics(results: dict[str, dict[str, np.ndarray]], truth: np.ndarray, action
     for mode, r in results.items():
         e_start = _err(r["start"], truth)
         e_ref = _err(r["refined"], truth)
-        used = np.where(r["ok"][:, None], r["refined"], r["start"])
-        used_cov = np.where(r["ok"][:, None, None], r["cov"], r["start_cov"])
+        used = np.where(r["ok"][:, None], r["refined"], r.get("fallback", r["start"]))
+        used_cov = np.where(r["ok"][:, None, None], r["cov"], r.get("fallback_cov", r["start_cov"]))
         e_used = _err(used, truth)
         per: dict[str, Any] = {}
         for act in (1, 2, 3):
@@ -315,6 +329,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--gyro-std", type=float, default=None,
                     help="std (rad) of the integrated gyro yaw over one step, for the start covariance "
                          "(default: vo_model.refine.GYRO_YAW_STD, 0.005)")
+    ap.add_argument("--start-depth-only", action="store_true",
+                    help="start RGB-D pairs from the VOT on depth alone (what the loop's fused does)")
     ap.add_argument("--limit", type=int, default=None, help="use the first N pairs")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
     ap.add_argument("--save", default=None, help="write the per-pair arrays to this .npz file")
@@ -360,11 +376,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     res = run(data, model, modes, params, use_gyro=not args.no_gyro, gyro_std=args.gyro_std,
-              progress=not args.quiet)
+              progress=not args.quiet, start_depth_only=args.start_depth_only)
     truth = data.arrays["delta"].astype(np.float64)
     m = metrics(res, truth, data.arrays["action"])
     size = args.size or (w, h)
-    print(f"alignment at {size[0]}x{size[1]}, start: VOT translation + "
+    print(f"alignment at {size[0]}x{size[1]}, start: VOT{' (depth alone)' if args.start_depth_only else ''} translation + "
           f"{'VOT' if args.no_gyro else 'gyro'} yaw")
     print(markdown_table(m, len(data)))
     if args.calibrate:

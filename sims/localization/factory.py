@@ -43,7 +43,9 @@ class LocalizerSpec:
     (`accel_calibrated`, `sims.localization.wheel_imu.ACCEL_CALIBRATION`; False: the estimator's
     uncalibrated prior, what `sims.experiments.accel_calibration` learns it from), and whether
     the refinement also aligns frame pairs without depth (`refine_rgb_only`; False: the RGB-only
-    VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why)."""
+    VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why), and whether
+    the VOT that starts an RGB-D alignment sees depth alone (`refine_depth_start`; False: both
+    modalities, see `sims.localization.vo.FusedLocalizer`)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -53,6 +55,7 @@ class LocalizerSpec:
     refine_floors: RefineFloors | bool = RefineFloors.NONE
     accel_calibrated: bool = True
     refine_rgb_only: bool = False
+    refine_depth_start: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -61,7 +64,7 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated", "refine_rgb_only"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -95,11 +98,12 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
-                   refiner: StepRefiner | None = None, accel: bool = False) -> Localizer:
+                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = True) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement), `accel`
-    (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED."""
+    (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
+    FUSED with a refiner (`sims.localization.vo.FusedLocalizer`)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -110,7 +114,8 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
         return WheelImuLocalizer(estimator_config, accel=accel)
     if mode is LocalizationMode.VO:
         return VoLocalizer(front_end=front_end)
-    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel)
+    return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel,
+                          depth_start=depth_start)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -122,4 +127,4 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
-                          if spec.refines else None, accel=spec.accel)
+                          if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start)

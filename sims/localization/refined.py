@@ -17,12 +17,18 @@ import numpy as np
 
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
-__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
+__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_ITERATIONS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
            "depth_at_floor", "integrated_gyro_yaw", "loop_params", "step_floors"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
 LOOP_SIZE = (170, 96)
+# OpenCV's iterations per pyramid level (finest first) in the loop: the VOT and the gyro start it
+# within a pixel or two at this size, so about half the pair-level default (20, 10, 5) suffices
+# (300 val pairs: the same used errors within 0.03 cm, 4-5 ms a pair less). Fewer (6, 4, 2)
+# saved 2 ms more but converged less often from a start 4-5 cm off (README, "Fused with the
+# geometric refinement").
+LOOP_ITERATIONS = (10, 6, 4)
 
 # Standard deviations (m, m, rad; x, y in the body frame at t0, yaw) added in quadrature to the
 # refinement's covariance in the loop, per alignment mode. The pair-level calibration of
@@ -105,7 +111,7 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
         extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
         calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
-    return RefineParams(size=size, cov_calibration=calibration)
+    return RefineParams(size=size, iterations=LOOP_ITERATIONS, cov_calibration=calibration)
 
 
 def integrated_gyro_yaw(step: StepResult, bias: float = 0.0) -> float | None:

@@ -74,19 +74,29 @@ class VoFrontEnd:
             img = img[top:top + rows]
         return img
 
-    def predict(self, step: StepResult, prev_obs: Observation, action_only: bool
-                ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The increment over the step from whichever image pairs are present; with none, the
-        action-token prediction when `action_only`, else None."""
-        kw: dict[str, np.ndarray] = {}
+    def present_modalities(self, step: StepResult, prev_obs: Observation) -> tuple[str, ...]:
+        """The image modalities whose frames are present at both ends of the step ("rgb",
+        "depth", in that order)."""
         mods = []
         if self._present(prev_obs.rgb, step.obs.rgb):
-            kw.update(rgb_t=self._fit(prev_obs.rgb), rgb_t1=self._fit(step.obs.rgb))
             mods.append("rgb")
         if self._present(prev_obs.depth, step.obs.depth):
-            kw.update(depth_t=self._fit(prev_obs.depth), depth_t1=self._fit(step.obs.depth))
             mods.append("depth")
-        self.last_modalities = tuple(mods)
+        return tuple(mods)
+
+    def predict(self, step: StepResult, prev_obs: Observation, action_only: bool,
+                only: tuple[str, ...] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The increment over the step from whichever image pairs are present (of those in
+        `only`, when given); with none, the action-token prediction when `action_only`, else
+        None. `last_modalities` holds the modalities present, whatever `only` says."""
+        present = self.present_modalities(step, prev_obs)
+        self.last_modalities = present
+        mods = [m for m in present if only is None or m in only]
+        kw: dict[str, np.ndarray] = {}
+        if "rgb" in mods:
+            kw.update(rgb_t=self._fit(prev_obs.rgb), rgb_t1=self._fit(step.obs.rgb))
+        if "depth" in mods:
+            kw.update(depth_t=self._fit(prev_obs.depth), depth_t1=self._fit(step.obs.depth))
         if not mods and not action_only:
             return None
         mean, cov = self.model.predict(int(step.action), **kw)
@@ -129,11 +139,18 @@ class FusedLocalizer(WheelImuLocalizer):
     def __init__(self, checkpoint: str | Path | None = None, estimator_config: EstimatorConfig | None = None,
                  front_end: VoFrontEnd | None = None,
                  vo_inflation: tuple[float, float, float] | None = None,
-                 refiner: StepRefiner | None = None, accel: bool = False) -> None:
+                 refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = True) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
+        `depth_start`: on an RGB-D step the refiner aligns, the VOT that starts the alignment
+        sees depth alone (RGB goes into the alignment): its start is about as good (model card:
+        depth only 2.03 / 3.23 cm / 0.86 deg FORWARD MAE against 1.97 / 3.17 / 0.85 with RGB)
+        at half the VOT's cost (51 tokens against 101); where the alignment fails its check the
+        VOT runs again on both modalities and that is fused. False: the VOT always sees both.
         `vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
         a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
         it); None fuses the covariance as the VOT gives it."""
+        if not isinstance(depth_start, bool):
+            raise TypeError(f"depth_start must be a bool, got {depth_start!r}")
         inflation = np.ones(3) if vo_inflation is None else np.asarray(vo_inflation, dtype=float)
         if inflation.shape != (3,) or not np.all(np.isfinite(inflation)) or np.any(inflation <= 0.0):
             raise ValueError(f"vo_inflation must be three positive variance factors (x, y, yaw), got {vo_inflation!r}")
@@ -141,6 +158,7 @@ class FusedLocalizer(WheelImuLocalizer):
         super().__init__(estimator_config, accel=accel)
         self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)  # loads the VOT
         self.refiner = refiner
+        self.depth_start = depth_start
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
         self._refine_counts = [0, 0]
@@ -177,15 +195,31 @@ class FusedLocalizer(WheelImuLocalizer):
         with self._est.batch():  # the step's readings processed once
             self._update(step, prev_obs)
 
+    def _vo(self, step: StepResult, prev_obs: Observation) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
+        """The VOT's increment of the step, the start of its alignment, and whether it saw depth
+        alone: it does when `depth_start` and the refiner will align an RGB-D pair; otherwise it
+        sees every modality present."""
+        fe = self.front_end
+        if self.depth_start and self.refiner is not None:
+            mods = fe.present_modalities(step, prev_obs)
+            if "rgb" in mods and "depth" in mods and self.refiner.applies(mods):
+                return fe.predict(step, prev_obs, action_only=False, only=("depth",)), True
+        return fe.predict(step, prev_obs, action_only=False), False
+
     def _update(self, step: StepResult, prev_obs: Observation) -> None:
         self._add_imu(step)
-        vo = self.front_end.predict(step, prev_obs, action_only=False)
+        vo, depth_only = self._vo(step, prev_obs)
         self._last = vo
         if vo is not None and step.t1 > step.t0 and all(math.isfinite(v) for v in vo[0]):
             refined = self._refine(step, prev_obs, vo)
             if refined is not None:
                 self._est.add_odometry(float(step.t0), float(step.t1), refined[0], refined[1], source="vo")
             else:
+                if depth_only:
+                    # The alignment was started from the depth-only VOT and failed its check:
+                    # what is fused instead is the VOT on every modality, as without depth_start.
+                    vo = self.front_end.predict(step, prev_obs, action_only=False)
+                    self._last = vo
                 cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
                 self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
         self._add_wheel(step)

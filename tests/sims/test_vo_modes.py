@@ -193,3 +193,70 @@ def test_depth_fit_floors_widen_each_refined_step_by_its_own_floors(env, checkpo
     floors = step_floors(m0, {"sigma_depth": 1e-3 if flag0 else 1.0})
     np.testing.assert_allclose(cov1 - cov0, np.diag(np.square(floors)), rtol=1e-9, atol=1e-15)
     assert min(floors[:2]) > 0.0
+
+
+class _Recorder:
+    """The real VOT, with the image modalities of each call recorded."""
+
+    def __init__(self, model):
+        self.model, self.calls = model, []
+
+    @property
+    def config(self):
+        return self.model.config
+
+    def predict(self, action, **frames):
+        self.calls.append(tuple(m for m in ("rgb", "depth") if f"{m}_t" in frames))
+        return self.model.predict(action, **frames)
+
+
+def _drive(env, localizer, steps):
+    """Reset `localizer` to a val episode and update it over `steps` forward steps."""
+    from sims.world.types import Action
+
+    ep = episode_list(Split.VAL, 1, seed=3)[0]
+    obs = env.reset(ep)
+    localizer.reset(ep.goal)
+    for _ in range(steps):
+        step = env.step(Action.FORWARD)
+        localizer.update(step, obs)
+        obs = step.obs
+
+
+@pytest.mark.parametrize("depth_start,passes", [(True, True), (True, False), (False, True)])
+def test_fused_starts_rgbd_alignments_from_the_depth_only_vot(env, checkpoint, depth_start, passes):
+    """With `depth_start` (the default) the VOT that starts an RGB-D alignment sees depth alone;
+    where the alignment fails its check the VOT runs again on both modalities, and that is what
+    is fused (the step's VO prediction). Without it the VOT always sees both."""
+    pytest.importorskip("cv2")
+    from sims.localization.refined import StepRefiner, loop_params
+    from sims.localization.vo import FusedLocalizer, VoFrontEnd
+    from vo_model import load_checkpoint
+
+    model, _ = load_checkpoint(checkpoint)
+    rec = _Recorder(model)
+    params = loop_params()
+    if not passes:  # no pair has this many points: every alignment fails its check
+        import dataclasses
+
+        params = dataclasses.replace(params, min_points=10**7)
+    refiner = StepRefiner(env.camera, params=params)
+    loc = FusedLocalizer(front_end=VoFrontEnd(model=rec), refiner=refiner, depth_start=depth_start)
+    _drive(env, loc, 4)
+    assert refiner.attempts == 4 and refiner.accepted == (4 if passes else 0)
+    if not depth_start:
+        assert rec.calls == [("rgb", "depth")] * 4
+    elif passes:
+        assert rec.calls == [("depth",)] * 4
+    else:
+        assert rec.calls == [("depth",), ("rgb", "depth")] * 4
+    # the prediction kept for the step is the last the VOT made
+    mean, _ = loc.vo_prediction()
+    assert np.all(np.isfinite(mean))
+
+
+def test_fused_depth_start_must_be_a_bool():
+    from sims.localization.vo import FusedLocalizer
+
+    with pytest.raises(TypeError, match="depth_start must be a bool"):
+        FusedLocalizer(checkpoint="no/such/checkpoint", depth_start="yes")

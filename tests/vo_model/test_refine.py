@@ -330,3 +330,32 @@ def test_evaluate_refine_arguments():
         parse_overrides(["max_dz=abc"])
     with pytest.raises(SystemExit):
         main(["--data", "x", "--modes", "sonar"])
+
+
+def test_evaluate_refine_depth_only_start_falls_back_to_both_modalities(tmp_path):
+    """--start-depth-only: an RGB-D pair's start is the depth-only VOT (+ gyro yaw), its fallback
+    the VOT on both; a depth-only pair's start is its fallback; "used" takes the fallback where
+    the check fails."""
+    from vo_model import evaluate_refine, load_checkpoint, shipped_checkpoint, write_synthetic_collection
+    from vo_model.data import VODataset
+    from vo_model.refine import start_guess
+
+    root = write_synthetic_collection(tmp_path / "c", samples=6, width=64, height=36, seed=3)
+    model, _ = load_checkpoint(shipped_checkpoint())
+    data = VODataset.load([str(root)], 64, 36, progress=False)
+    res = evaluate_refine.run(data, model, ["rgbd", "depth"], progress=False, start_depth_only=True)
+    gyro = data.arrays["imu"][:, 0].astype(np.float64)
+    both, _, _ = evaluate_refine.vot_predictions(model, data, ("rgb", "depth"))
+    depth, _, _ = evaluate_refine.vot_predictions(model, data, ("depth",))
+    np.testing.assert_allclose(res["rgbd"]["start"], start_guess(depth, np.eye(3)[None].repeat(6, 0), gyro)[0])
+    np.testing.assert_allclose(res["rgbd"]["fallback"], start_guess(both, np.eye(3)[None].repeat(6, 0), gyro)[0])
+    assert np.abs(res["rgbd"]["start"] - res["rgbd"]["fallback"]).max() > 1e-6
+    np.testing.assert_array_equal(res["depth"]["start"], res["depth"]["fallback"])
+    truth = data.arrays["delta"].astype(np.float64)
+    m = evaluate_refine.metrics(res, truth, data.arrays["action"])
+    r = res["rgbd"]
+    used = np.where(r["ok"][:, None], r["refined"], r["fallback"])
+    err = np.abs(used - truth)
+    for act, row in m["rgbd"]["per_action"].items():
+        sel = data.arrays["action"] == {"FORWARD": 1, "LEFT": 2, "RIGHT": 3}[act]
+        assert row["used"]["mae"][0] == pytest.approx(100 * err[sel, 0].mean())
