@@ -44,8 +44,8 @@ class LocalizerSpec:
     uncalibrated prior, what `sims.experiments.accel_calibration` learns it from), and whether
     the refinement also aligns frame pairs without depth (`refine_rgb_only`; False: the RGB-only
     VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why), and whether
-    the VOT that starts an RGB-D alignment sees depth alone (`refine_depth_start`; False: both
-    modalities, see `sims.localization.vo.FusedLocalizer`)."""
+    the VOT that starts an RGB-D alignment sees depth alone (`refine_depth_start`, opt-in; False:
+    both modalities, see `sims.localization.vo.FusedLocalizer`)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -55,7 +55,7 @@ class LocalizerSpec:
     refine_floors: RefineFloors | bool = RefineFloors.NONE
     accel_calibrated: bool = True
     refine_rgb_only: bool = False
-    refine_depth_start: bool = True
+    refine_depth_start: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -98,7 +98,7 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
-                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = True) -> Localizer:
+                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement), `accel`

@@ -225,7 +225,7 @@ def _drive(env, localizer, steps):
 
 @pytest.mark.parametrize("depth_start,passes", [(True, True), (True, False), (False, True)])
 def test_fused_starts_rgbd_alignments_from_the_depth_only_vot(env, checkpoint, depth_start, passes):
-    """With `depth_start` (the default) the VOT that starts an RGB-D alignment sees depth alone;
+    """With `depth_start` (opt-in) the VOT that starts an RGB-D alignment sees depth alone;
     where the alignment fails its check the VOT runs again on both modalities, and that is what
     is fused (the step's VO prediction). Without it the VOT always sees both."""
     pytest.importorskip("cv2")
