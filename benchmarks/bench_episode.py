@@ -1,6 +1,7 @@
 """End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF,
 with each VOT increment refined by dense RGB-D alignment and the accelerometer fused
-(`fused+refine+accel`, what `sims/run.py` runs), with the refinement alone (`fused+refine`) and
+(`fused+refine+accel`, what `sims/run.py` runs; `+dstart`: the alignment started from the VOT on
+depth alone, `refine_depth_start`), with the refinement alone (`fused+refine`) and
 without (`fused`), and with the raw VOT (`vo`), against the same episode with oracle
 localization, all in the same run.
 
@@ -35,6 +36,7 @@ from sims.nav.policy import PolicyConfig
 
 MODES = {"oracle": LocalizerSpec(LocalizationMode.ORACLE),
          "fused+refine+accel": LocalizerSpec(LocalizationMode.FUSED, accel=True),  # sims/run.py's fused
+         "fused+refine+accel+dstart": LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_depth_start=True),
          "fused+refine": LocalizerSpec(LocalizationMode.FUSED),
          "fused": LocalizerSpec(LocalizationMode.FUSED, refine=False),
          "vo": LocalizerSpec(LocalizationMode.VO)}
@@ -75,10 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
           f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
-    print(f"{'mode':18s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
+    print(f"{'mode':26s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
     for name in MODES:
         t = statistics.median(times[name])
-        print(f"{name:18s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
+        print(f"{name:26s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
     return 0
 
 

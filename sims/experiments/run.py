@@ -74,6 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
                          "as it is (100 val episodes with depth dropped: S 0.82 without the alignment, "
                          "0.79 with it)")
+    ap.add_argument("--refine-depth-start", action="store_true",
+                    help="fused: start each RGB-D alignment from the VOT on depth alone (4-5 ms a step "
+                         "less; where the alignment fails its check the VOT runs again on both "
+                         "modalities); as accurate in the loop but its covariance less honest, so "
+                         "off by default")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -114,6 +119,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-floors needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_rgb_only and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
+    if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
     if any(m in VO_MODES for m in modes):
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
     try:
@@ -191,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [EpisodeTask(ep, LocalizerSpec(mode, args.backend, args.checkpoint, not args.no_refine,
                                            accel=uses_accel(mode),
                                            refine_floors=floors(mode),
-                                           refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED),
+                                           refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED,
+                                           refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

@@ -100,11 +100,27 @@ def test_refine_rgb_only_aligns_when_depth_is_dropped(tmp_path):
     assert 5 <= counts["accepted"] + counts["rejected"] <= rgb["num_steps"]
 
 
+def test_refine_depth_start_starts_the_alignment_elsewhere(tmp_path):
+    """--refine-depth-start: every RGB-D pair is still aligned, from another start (the VOT on
+    depth alone), so the estimate moves."""
+    pytest.importorskip("cv2")
+    common = ["--episodes", "1", "--max-steps", "6", "--localization", "fused", "--no-plots"]
+    assert run_cli.main(common + ["--out", str(tmp_path / "default")]) == 0
+    assert run_cli.main(common + ["--refine-depth-start", "--out", str(tmp_path / "dstart")]) == 0
+    default, dstart = (json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]
+                       for d in ("default", "dstart"))
+    for ep in (default, dstart):
+        counts = ep["health"]["refine"]
+        assert counts["accepted"] + counts["rejected"] == ep["num_steps"]
+    assert default["ate"] != dstart["ate"]
+
+
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
                                   ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"],
                                   ["--refine-floors", "depth_fit", "--localization", "oracle"],
                                   ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"],
-                                  ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"]])
+                                  ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"],
+                                  ["--refine-depth-start", "--no-refine"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
