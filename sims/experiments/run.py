@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "as it is (100 val episodes with depth dropped: S 0.82 without the alignment, "
                          "0.79 with it)")
     ap.add_argument("--refine-depth-start", action="store_true",
-                    help="fused: start each RGB-D alignment from the VOT on depth alone (4-5 ms a step "
+                    help="fused: start each RGB-D alignment from the VOT on depth alone (about 3 ms a step "
                          "less; where the alignment fails its check the VOT runs again on both "
                          "modalities); as accurate in the loop but its covariance less honest, so "
                          "off by default")

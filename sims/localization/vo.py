@@ -142,12 +142,12 @@ class FusedLocalizer(WheelImuLocalizer):
                  refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
         `depth_start` (opt-in): on an RGB-D step the refiner aligns, the VOT that starts the
-        alignment sees depth alone (RGB goes into the alignment), at half the VOT's cost (51
-        tokens against 101, 4-5 ms a step); where the alignment fails its check the VOT runs again
-        on both modalities and that is fused. Its start is about as good at the pair level, but
-        the loop's covariance is less honest with it (30 val episodes: averaged NEES in its band on
-        72 % of steps against 91 %, README "Fused with the geometric refinement"), so the default
-        starts from the VOT on both modalities.
+        alignment sees depth alone (RGB goes into the alignment), on 51 tokens against 101 (about
+        3 ms a step less); where the alignment fails its check the VOT runs again on both
+        modalities and that is fused. Its start is about as good at the pair level, but the loop's
+        covariance is less honest with it (30 val episodes: averaged NEES in its band on 57 % of
+        steps against 82 %, README "Fused with the geometric refinement"), so the default starts
+        from the VOT on both modalities.
         `vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
         a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
         it); None fuses the covariance as the VOT gives it."""
