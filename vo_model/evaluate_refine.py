@@ -11,7 +11,7 @@ covariance (over the pairs the check passes; ideal 0.954 and 3), and millisecond
 "start" rows are the VOT + gyro guess itself; the "used" rows take the refinement where its check
 passes and the start elsewhere, which is what a localizer would fuse. With --start-depth-only the
 VOT of an RGB-D pair's start sees depth alone, and a flagged pair falls back to the VOT on both
-modalities (what the navigation loop's fused does).
+modalities (what the navigation loop's fused does with `--refine-depth-start`).
 
 --calibrate prints the covariance factors of `vo_model.refine.DEFAULT_COV_CALIBRATION` fitted on
 the given data (use a train-split collection, never the one you report).
@@ -104,17 +104,18 @@ def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyr
     """Per mode: arrays of start, start_cov, refined, cov, ok, reason, seconds, and the VOT's
     seconds a pair. `start_depth_only`: on RGB-D pairs the VOT of the start sees depth alone (RGB
     goes to the alignment only) and a flagged pair falls back to the VOT on both ("fallback"), as
-    the navigation loop's fused does; otherwise the fallback is the start."""
+    the navigation loop's fused does with `refine_depth_start`; otherwise the fallback is the
+    start."""
     from .refine import GYRO_YAW_STD, RGBDFrame, PinholeIntrinsics, RGBDRefiner, start_guess
 
     w, h = data.frame_size
     refiner = RGBDRefiner(PinholeIntrinsics.from_hfov(w, h, model.config.hfov_deg), params)
     a = data.arrays
     gyro = a["imu"][:, 0].astype(np.float64) if use_gyro else None
+    std = GYRO_YAW_STD if gyro_std is None else gyro_std
     out: dict[str, dict[str, np.ndarray]] = {}
     for mode in modes:
         mods = SUBSETS[mode]
-        std = GYRO_YAW_STD if gyro_std is None else gyro_std
         vm, vc, vsec = vot_predictions(model, data, mods)
         fallback, fallback_cov = start_guess(vm, vc, gyro, std)
         guess, gcov = fallback, fallback_cov
@@ -330,7 +331,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="std (rad) of the integrated gyro yaw over one step, for the start covariance "
                          "(default: vo_model.refine.GYRO_YAW_STD, 0.005)")
     ap.add_argument("--start-depth-only", action="store_true",
-                    help="start RGB-D pairs from the VOT on depth alone (what the loop's fused does)")
+                    help="start RGB-D pairs from the VOT on depth alone, falling back to the VOT on both "
+                         "where the check fails (the loop's fused with --refine-depth-start)")
     ap.add_argument("--limit", type=int, default=None, help="use the first N pairs")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
     ap.add_argument("--save", default=None, help="write the per-pair arrays to this .npz file")

@@ -17,18 +17,12 @@ import numpy as np
 
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
-__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_ITERATIONS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
+__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
            "depth_at_floor", "integrated_gyro_yaw", "loop_params", "step_floors"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
 LOOP_SIZE = (170, 96)
-# OpenCV's iterations per pyramid level (finest first) in the loop: the pair-level default. About
-# half (10, 6, 4) takes about 4 ms a pair off and changes no pair-level figure by more than noise, but
-# in the loop it cost: 100 val episodes, fused+refine+accel S 1.00 -> 0.99, fused+refine 0.95 ->
-# 0.92, +accel+depthfit 0.99 -> 0.98, RGB dropped 0.98 -> 0.97 (README, "Fused with the geometric
-# refinement"); `loop_params(iterations=...)` sets it.
-LOOP_ITERATIONS = (20, 10, 5)
 
 # Standard deviations (m, m, rad; x, y in the body frame at t0, yaw) added in quadrature to the
 # refinement's covariance in the loop, per alignment mode. The pair-level calibration of
@@ -101,11 +95,16 @@ def step_floors(mode: str, diagnostics: dict[str, float]) -> tuple[float, float,
 
 
 def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineFloors = False,
-                iterations: tuple[int, ...] = LOOP_ITERATIONS) -> Any:
+                iterations: tuple[int, ...] | None = None) -> Any:
     """The `vo_model.refine.RefineParams` of the loop: alignment at `size` with OpenCV's
-    `iterations` per pyramid level (finest first), and the pair-level
-    covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors` is GLOBAL
-    (or True). DEPTH_FIT floors depend on each result and are added by `StepRefiner`."""
+    `iterations` per pyramid level (finest first; None: the pair-level default 20/10/5), and the
+    pair-level covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors` is
+    GLOBAL (or True). DEPTH_FIT floors depend on each result and are added by `StepRefiner`.
+
+    About half the iterations (10, 6, 4) take about 4 ms a pair off and change no pair-level
+    figure by more than noise, but in the loop they cost: 100 val episodes, fused+refine+accel S
+    1.00 -> 0.99, fused+refine 0.95 -> 0.92, +accel+depthfit 0.99 -> 0.98, RGB dropped 0.98 -> 0.97
+    (README, "Fused with the geometric refinement"); hence the default."""
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
     calibration = {}
@@ -113,7 +112,8 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
         extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
         calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
-    return RefineParams(size=size, iterations=tuple(iterations), cov_calibration=calibration)
+    extra = {} if iterations is None else {"iterations": tuple(iterations)}
+    return RefineParams(size=size, cov_calibration=calibration, **extra)
 
 
 def integrated_gyro_yaw(step: StepResult, bias: float = 0.0) -> float | None:

@@ -85,11 +85,14 @@ class VoFrontEnd:
         return tuple(mods)
 
     def predict(self, step: StepResult, prev_obs: Observation, action_only: bool,
-                only: tuple[str, ...] | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+                only: tuple[str, ...] | None = None, present: tuple[str, ...] | None = None
+                ) -> tuple[np.ndarray, np.ndarray] | None:
         """The increment over the step from whichever image pairs are present (of those in
         `only`, when given); with none, the action-token prediction when `action_only`, else
-        None. `last_modalities` holds the modalities present, whatever `only` says."""
-        present = self.present_modalities(step, prev_obs)
+        None. `present`: the step's `present_modalities`, when the caller has them already.
+        `last_modalities` holds the modalities present, whatever `only` says."""
+        if present is None:
+            present = self.present_modalities(step, prev_obs)
         self.last_modalities = present
         mods = [m for m in present if only is None or m in only]
         kw: dict[str, np.ndarray] = {}
@@ -205,7 +208,8 @@ class FusedLocalizer(WheelImuLocalizer):
         if self.depth_start and self.refiner is not None:
             mods = fe.present_modalities(step, prev_obs)
             if "rgb" in mods and "depth" in mods and self.refiner.applies(mods):
-                return fe.predict(step, prev_obs, action_only=False, only=("depth",)), True
+                return fe.predict(step, prev_obs, action_only=False, only=("depth",), present=mods), True
+            return fe.predict(step, prev_obs, action_only=False, present=mods), False
         return fe.predict(step, prev_obs, action_only=False), False
 
     def _update(self, step: StepResult, prev_obs: Observation) -> None:
@@ -220,7 +224,8 @@ class FusedLocalizer(WheelImuLocalizer):
                 if depth_only:
                     # The alignment was started from the depth-only VOT and failed its check:
                     # what is fused instead is the VOT on every modality, as without depth_start.
-                    vo = self.front_end.predict(step, prev_obs, action_only=False)
+                    vo = self.front_end.predict(step, prev_obs, action_only=False,
+                                                present=self.front_end.last_modalities)
                     self._last = vo
                 cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
                 self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
