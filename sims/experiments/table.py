@@ -51,7 +51,8 @@ class ExperimentRow:
     `floors`: the refinement's covariance with the loop's floors (`RefineFloors`; "+depthfit" for
     DEPTH_FIT, "+floors" for GLOBAL; NONE, the pair-level calibration, by default); `rgb_only`:
     the refinement also aligns pairs without depth ("+rgbalign"; by default the RGB-only VOT is
-    fused as it is)."""
+    fused as it is); `compass`: FUSED also fuses the Manhattan-world compass's heading of each
+    RGB frame ("+compass", `vo_model.manhattan`)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
@@ -60,12 +61,13 @@ class ExperimentRow:
     accel: bool = False
     floors: RefineFloors = RefineFloors.NONE
     rgb_only: bool = False
+    compass: bool = False
 
     @property
     def name(self) -> str:
         suffix = {RefineFloors.NONE: "", RefineFloors.GLOBAL: "+floors", RefineFloors.DEPTH_FIT: "+depthfit"}
         parts = [self.mode.value + ("+refine" if self.refine else "") + ("+rgbalign" if self.rgb_only else "")
-                 + ("+accel" if self.accel else "") + suffix[self.floors]]
+                 + ("+accel" if self.accel else "") + suffix[self.floors] + ("+compass" if self.compass else "")]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -91,8 +93,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     vision dropped: the paper's "blind + act"); then vo and fused per ablation model; then
     wheel_imu, fused and fused+refine with the accelerometer (wheel_imu+accel is also fused+accel
     with all vision dropped), fused+refine+accel with RGB or depth dropped, and with depth dropped
-    also aligning the RGB-only pairs (`rgb_only`); last fused+refine with the depth-fit
-    floors, without and with the accelerometer. The fused+refine rows without the accelerometer
+    also aligning the RGB-only pairs (`rgb_only`); then fused+refine with the depth-fit
+    floors, without and with the accelerometer; last fused+refine+accel with the compass, with
+    nothing or depth dropped. The fused+refine rows without the accelerometer
     align RGB-only pairs freely (with depth dropped the default would make them fused's rows).
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
@@ -124,6 +127,10 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         # The refinement with the depth-fit floors on its covariance (opt-in in the localizer).
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=True, accel=accel,
                                   floors=RefineFloors.DEPTH_FIT) for accel in (False, True))
+        # The default system with the Manhattan-world compass (opt-in in the localizer), which
+        # reads RGB: without it the row would be the one above.
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, compass=True)
+                    for drop in (frozenset(), frozenset({Modality.DEPTH})))
     return rows
 
 
@@ -385,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
             if (row.name, ep.episode_id) not in done and not args.no_run:
                 spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
                                      refine=row.refine, accel=row.accel, refine_floors=row.floors,
-                                     refine_rgb_only=row.rgb_only)
+                                     refine_rgb_only=row.rgb_only, compass=row.compass)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:

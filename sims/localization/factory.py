@@ -45,7 +45,8 @@ class LocalizerSpec:
     the refinement also aligns frame pairs without depth (`refine_rgb_only`; False: the RGB-only
     VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why), and whether
     the VOT that starts an RGB-D alignment sees depth alone (`refine_depth_start`, opt-in; False:
-    both modalities, see `sims.localization.vo.FusedLocalizer`)."""
+    both modalities, see `sims.localization.vo.FusedLocalizer`), and whether FUSED also fuses the
+    Manhattan-world compass's heading of each RGB frame (`compass`, opt-in; `vo_model.manhattan`)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -56,6 +57,7 @@ class LocalizerSpec:
     accel_calibrated: bool = True
     refine_rgb_only: bool = False
     refine_depth_start: bool = False
+    compass: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -64,7 +66,7 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start", "compass"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -72,6 +74,8 @@ class LocalizerSpec:
         object.__setattr__(self, "refine_floors", RefineFloors.of(self.refine_floors))
         if self.accel and self.mode not in (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED):
             raise ValueError(f"accel applies to wheel_imu and fused only, not {self.mode.value}")
+        if self.compass and self.mode is not LocalizationMode.FUSED:
+            raise ValueError(f"compass applies to fused only, not {self.mode.value}")
 
     @property
     def uses_vo(self) -> bool:
@@ -98,12 +102,14 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
-                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False) -> Localizer:
+                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
+                   compass: Any | None = None) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement), `accel`
     (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
-    FUSED with a refiner (`sims.localization.vo.FusedLocalizer`)."""
+    FUSED with a refiner, `compass` (a `vo_model.manhattan.ManhattanCompass`; None: no compass)
+    by FUSED (`sims.localization.vo.FusedLocalizer`)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -115,7 +121,7 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
     if mode is LocalizationMode.VO:
         return VoLocalizer(front_end=front_end)
     return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel,
-                          depth_start=depth_start)
+                          depth_start=depth_start, compass=compass)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -127,4 +133,11 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
-                          if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start)
+                          if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
+                          compass=_compass(env.camera) if spec.compass else None)
+
+
+def _compass(camera: Any) -> Any:
+    from vo_model.manhattan import ManhattanCompass
+
+    return ManhattanCompass(camera)

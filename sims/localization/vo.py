@@ -21,9 +21,11 @@ import numpy as np
 
 from fusion import EstimatorConfig, se2
 from sims.localization.base import IntegratingLocalizer
+from sims.localization.compass import CompassHeading
 from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw
 from sims.localization.wheel_imu import WheelImuLocalizer
 from sims.world.types import Observation, StepResult
+from vo_model.manhattan import CompassReading, ManhattanCompass
 
 __all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
 
@@ -142,7 +144,8 @@ class FusedLocalizer(WheelImuLocalizer):
     def __init__(self, checkpoint: str | Path | None = None, estimator_config: EstimatorConfig | None = None,
                  front_end: VoFrontEnd | None = None,
                  vo_inflation: tuple[float, float, float] | None = None,
-                 refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False) -> None:
+                 refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
+                 compass: ManhattanCompass | None = None) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
         `depth_start` (opt-in): on an RGB-D step the refiner aligns, the VOT that starts the
         alignment sees depth alone (RGB goes into the alignment), on 51 tokens against 101 (about
@@ -153,7 +156,11 @@ class FusedLocalizer(WheelImuLocalizer):
         from the VOT on both modalities.
         `vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
         a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
-        it); None fuses the covariance as the VOT gives it."""
+        it); None fuses the covariance as the VOT gives it.
+        `compass` (opt-in): a `vo_model.manhattan.ManhattanCompass`; each step's RGB frame (when
+        present and not stale) is read by it and, once `CompassHeading` has learnt the scene's
+        axes in the start frame, fused as an absolute heading (source "compass"), after the
+        step's other readings."""
         if not isinstance(depth_start, bool):
             raise TypeError(f"depth_start must be a bool, got {depth_start!r}")
         inflation = np.ones(3) if vo_inflation is None else np.asarray(vo_inflation, dtype=float)
@@ -167,12 +174,17 @@ class FusedLocalizer(WheelImuLocalizer):
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
         self._refine_counts = [0, 0]
+        self.compass = compass
+        self._heading = CompassHeading()
+        self.last_compass: CompassReading | None = None
 
     def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
         super().reset(goal_xy, start_pose, t)
         self._last = None
         self.last_refined = None
         self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
+        self._heading.reset()
+        self.last_compass = None
 
     def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
         return self._last
@@ -199,6 +211,20 @@ class FusedLocalizer(WheelImuLocalizer):
     def update(self, step: StepResult, prev_obs: Observation) -> None:
         with self._est.batch():  # the step's readings processed once
             self._update(step, prev_obs)
+        if self.compass is not None:
+            self._add_compass(step)
+
+    def _add_compass(self, step: StepResult) -> None:
+        """The compass's heading of this step's frame, against the estimate the step's other
+        readings left (which settles the offset and picks the quarter turn)."""
+        self.last_compass = None
+        if "rgb" not in self.front_end.last_modalities:  # absent, or the same frame again
+            return
+        self.last_compass = reading = self.compass.read(step.obs.rgb)
+        st = self._est.state()
+        h = self._heading.heading(reading, float(st.pose[2]), float(st.cov[2, 2]))
+        if h is not None:
+            self._est.add_heading(float(step.t1), h[0], h[1], source="compass")
 
     def _vo(self, step: StepResult, prev_obs: Observation) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
         """The VOT's increment of the step, the start of its alignment, and whether it saw depth
