@@ -1,12 +1,17 @@
 """Headings for `fusion.Estimator` from the Manhattan-world compass (`vo_model.manhattan`).
 
 The compass reads the camera's heading modulo 90 degrees in the scene's own axes, which the
-localizer's start frame does not know. `CompassHeading` learns that offset from the first
-`settle` readings (the reading minus the estimated heading, averaged modulo 90 degrees with the
-readings' inverse variances, while the estimate is still the gyro's short-term one, about 0.1 deg
-a step) and from then on turns each reading into an absolute heading in the start frame: the
-reading minus the offset, on the quarter turn nearest the estimate. The offset's own variance goes
-into every heading's variance.
+localizer's start frame does not know. `CompassHeading` learns that offset from the readings
+themselves: each reading minus the estimated heading is a candidate offset, and once `settle`
+candidates agree (within 3 sigma of each other, sigma the two readings' and estimates' combined
+standard deviation) their inverse-variance mean modulo 90 degrees is the offset. Agreement, not
+the first reading alone, because a view can read a wrong mode (a checkerboard floor's diagonals
+lie 45 degrees off its axes), and an offset 45 degrees off would make every later reading
+disagree. `FusedLocalizer` reads the start frame too, whose heading is known exactly; the
+estimate at the next readings is still the gyro's short-term one (about 0.1 deg a step), so two
+agreeing readings settle it early in the episode, before the gyro's bias has moved the heading. From then on each reading becomes an
+absolute heading in the start frame: the reading minus the offset, on the quarter turn nearest
+the estimate, with the offset's variance added to the reading's.
 
 Frames: headings in radians, counter-clockwise, in the episode's start frame (REP-103).
 """
@@ -19,9 +24,10 @@ import numpy as np
 
 from vo_model.manhattan import CompassReading, wrap_quarter
 
-__all__ = ["CompassHeading", "SETTLE_READINGS"]
+__all__ = ["CompassHeading", "MAX_CANDIDATES", "SETTLE_READINGS"]
 
-SETTLE_READINGS = 5  # readings averaged into the offset before any heading is given
+SETTLE_READINGS = 2  # agreeing readings that settle the offset
+MAX_CANDIDATES = 60  # readings kept while settling (the oldest go first)
 
 
 class CompassHeading:
@@ -35,31 +41,38 @@ class CompassHeading:
 
     def reset(self) -> None:
         """Forget the offset (a new episode)."""
-        self._sum = 0j  # sum of w exp(4 i (reading - heading)), w = 1 / variance
-        self._weight = 0.0
-        self._count = 0
+        self._candidates: list[tuple[float, float]] = []  # (reading - estimate, its variance)
         self.offset: float | None = None  # rad, in [-pi/4, pi/4), once settled
         self.offset_var = math.nan
+
+    def _try_settle(self) -> None:
+        a = np.array([c[0] for c in self._candidates])
+        v = np.array([c[1] for c in self._candidates])
+        diff = np.abs((a[:, None] - a[None, :] + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+        agree = diff <= 3.0 * np.sqrt(v[:, None] + v[None, :])
+        best = int(np.argmax(agree.sum(axis=1)))
+        members = agree[best]
+        if int(members.sum()) < self.settle:
+            return
+        w = 1.0 / v[members]
+        self.offset = wrap_quarter(float(np.angle(np.sum(w * np.exp(4j * a[members])))) / 4.0)
+        self.offset_var = 1.0 / float(np.sum(w))
+        self._candidates = []
 
     def heading(self, reading: CompassReading, estimate: float, estimate_var: float = 0.0
                 ) -> tuple[float, float] | None:
         """(heading rad, variance rad^2) for the estimator from one `reading`, given the current
         heading `estimate` (rad, start frame) and its variance; None while the offset settles or
-        when the reading is not one. While settling, the reading counts towards the offset with
-        its variance plus `estimate_var`."""
+        when the reading is not one. While settling, the reading is a candidate offset with its
+        variance plus `estimate_var`."""
         if not reading.ok or not math.isfinite(reading.yaw) or not math.isfinite(estimate):
             return None
         var = reading.sigma ** 2
         if self.offset is None:
-            w = 1.0 / (var + max(float(estimate_var), 0.0))
-            self._sum += w * np.exp(4j * (reading.yaw - estimate))
-            self._weight += w
-            self._count += 1
-            if self._count >= self.settle:
-                self.offset = wrap_quarter(float(np.angle(self._sum)) / 4.0)
-                self.offset_var = 1.0 / self._weight
+            self._candidates.append((wrap_quarter(reading.yaw - estimate), var + max(float(estimate_var), 0.0)))
+            del self._candidates[:-MAX_CANDIDATES]
+            self._try_settle()
             return None
         base = reading.yaw - self.offset
         yaw = estimate + wrap_quarter(base - estimate)  # the quarter turn nearest the estimate
         return float(math.remainder(yaw, 2.0 * math.pi)), var + self.offset_var
-

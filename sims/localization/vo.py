@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fusion import EstimatorConfig, se2
-from sims.localization.base import IntegratingLocalizer
+from sims.localization.base import IntegratingLocalizer, as_pose
 from sims.localization.compass import CompassHeading
 from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw
 from sims.localization.wheel_imu import WheelImuLocalizer
@@ -185,6 +185,9 @@ class FusedLocalizer(WheelImuLocalizer):
         self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
         self._heading.reset()
         self.last_compass = None
+        # The start frame is read at the first update (reset has no frame): its heading is the
+        # start pose's, known exactly.
+        self._compass_start: float | None = float(as_pose("start_pose", start_pose)[2])
 
     def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
         return self._last
@@ -212,12 +215,17 @@ class FusedLocalizer(WheelImuLocalizer):
         with self._est.batch():  # the step's readings processed once
             self._update(step, prev_obs)
         if self.compass is not None:
-            self._add_compass(step)
+            self._add_compass(step, prev_obs)
 
-    def _add_compass(self, step: StepResult) -> None:
+    def _add_compass(self, step: StepResult, prev_obs: Observation) -> None:
         """The compass's heading of this step's frame, against the estimate the step's other
-        readings left (which settles the offset and picks the quarter turn)."""
+        readings left (which settles the offset and picks the quarter turn); on the first step
+        the start frame's reading counts towards the offset first."""
         self.last_compass = None
+        if self._compass_start is not None:
+            start, self._compass_start = self._compass_start, None
+            if prev_obs.rgb.size:
+                self._heading.heading(self.compass.read(prev_obs.rgb), start, 0.0)
         if "rgb" not in self.front_end.last_modalities:  # absent, or the same frame again
             return
         self.last_compass = reading = self.compass.read(step.obs.rgb)
