@@ -13,13 +13,15 @@ from vo_model.files import file_sha256
 __all__ = ["EPISODE_CODE", "code_fingerprint", "checkpoint_digest"]
 
 _ROOT = Path(__file__).resolve().parents[2]
-# Source trees whose code decides an episode's outcome. vo_model's training-only modules are left
-# out: retraining code does not change what a given checkpoint predicts.
+# Source trees whose code decides an episode's outcome. vo_model's training-only modules and the
+# offline evaluation commands no episode imports are left out: retraining code does not change
+# what a given checkpoint predicts.
 EPISODE_CODE = ("fusion", "vo_model", "sims/world", "sims/nav", "sims/localization",
                 "sims/experiments/runner.py", "sims/experiments/faults.py")
 _TRAINING_ONLY = frozenset({"vo_model/train.py", "vo_model/evaluate.py", "vo_model/card.py",
                             "vo_model/distributed.py", "vo_model/data.py", "vo_model/losses.py",
-                            "vo_model/augment.py", "vo_model/attention.py", "vo_model/pretrained.py"})
+                            "vo_model/augment.py", "vo_model/attention.py", "vo_model/pretrained.py",
+                            "vo_model/evaluate_compass.py"})
 
 
 def _sources(root: Path) -> list[Path]:

@@ -115,12 +115,21 @@ def test_refine_depth_start_starts_the_alignment_elsewhere(tmp_path):
     assert default["ate"] != dstart["ate"]
 
 
+def test_compass_fuses_headings(tmp_path):
+    """--compass: the compass's headings reach the estimator (its health counts them)."""
+    pytest.importorskip("cv2")
+    common = ["--episodes", "1", "--max-steps", "8", "--localization", "fused", "--no-plots", "--drop", "depth"]
+    assert run_cli.main(common + ["--compass", "--out", str(tmp_path / "c")]) == 0
+    ep = json.loads((tmp_path / "c" / "results.json").read_text())["episodes_detail"][0]
+    assert ep["health"]["compass"]["accepted"] >= 1
+
+
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
                                   ["--workers", "0"], ["--split", "dev"], ["--max-steps", "900"],
                                   ["--refine-floors", "depth_fit", "--localization", "oracle"],
                                   ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"],
                                   ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"],
-                                  ["--refine-depth-start", "--no-refine"]])
+                                  ["--refine-depth-start", "--no-refine"], ["--compass", "--localization", "vo"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)

@@ -112,3 +112,36 @@ def test_reads_the_simulators_frames():
             obs = env.step(action).obs
     assert len(errs) >= 4
     assert np.median(errs) < 1.0 and max(errs) < 3.0
+
+
+def test_evaluate_compass_on_a_collected_split(tmp_path, capsys):
+    """`python -m vo_model.evaluate_compass` on 40 frames the simulator collected: readings on a
+    share of them, each within a degree or two of the true heading modulo 90 degrees."""
+    import json
+    import subprocess
+    import sys
+
+    pytest.importorskip("pybullet")
+    from vo_model import evaluate_compass
+
+    out = tmp_path / "c"
+    done = subprocess.run([sys.executable, "-m", "sims.collect", "--split", "val", "--seed", "5", "--samples", "40",
+                           "--size", "341x192", "--workers", "1", "--out", str(out)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert evaluate_compass.main(["--data", str(out), "--quiet", "--json", str(tmp_path / "m.json")]) == 0
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["frames"] == 40 and 0.1 <= m["reading"] <= 0.9
+    assert m["median_deg"] < 1.0 and m["over_5deg"] == 0.0
+    assert "40 frames, a reading on" in capsys.readouterr().out
+
+
+def test_evaluate_compass_arguments(tmp_path, capsys):
+    from vo_model import evaluate_compass
+
+    with pytest.raises(SystemExit) as e:
+        evaluate_compass.main(["--data", str(tmp_path)])
+    assert e.value.code == 2 and "no manifest.json" in capsys.readouterr().err
+    (tmp_path / "manifest.json").write_text("{}")
+    with pytest.raises(SystemExit) as e:
+        evaluate_compass.main(["--data", str(tmp_path), "--set", "nope=1"])
+    assert e.value.code == 2 and "--set: expected NAME=VALUE" in capsys.readouterr().err
