@@ -23,7 +23,7 @@ from pathlib import Path
 from sims.executor import add_executor_args
 from sims.experiments.cli import add_backend_arg, run_tasks
 from sims.experiments.columns import COLUMNS
-from sims.localization import VO_MODES, LocalizationMode
+from sims.localization import VO_MODES, CompassUse, LocalizationMode
 from sims.world.types import Split
 from vo_model.files import atomic_write
 
@@ -79,10 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "less; where the alignment fails its check the VOT runs again on both "
                          "modalities); as accurate in the loop but its covariance less honest, so "
                          "off by default")
-    ap.add_argument("--compass", action="store_true",
-                    help="fused: also fuse the Manhattan-world compass (vo_model.manhattan), the heading "
-                         "modulo 90 degrees that the straight edges of each RGB frame give when the scene is "
-                         "built on two orthogonal axes, as these are; off by default (README, \"The Manhattan-world compass\")")
+    ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
+                    help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
+                         "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
+                         "scene built on two orthogonal axes, as these are: no_depth (the default) on the "
+                         "steps without depth, always, or off (README, \"The Manhattan-world compass\")")
     accel = ap.add_mutually_exclusive_group()
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
@@ -125,8 +126,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
-    if args.compass and LocalizationMode.FUSED not in modes:
-        ap.error("--compass needs fused among --localization")
+    if args.compass == CompassUse.ALWAYS.value and LocalizationMode.FUSED not in modes:
+        ap.error("--compass always needs fused among --localization")
     if any(m in VO_MODES for m in modes):
         require_checkpoint(ap, "--checkpoint", args.checkpoint)
     try:
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
                                            refine_floors=floors(mode),
                                            refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED,
                                            refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED,
-                                           compass=args.compass and mode is LocalizationMode.FUSED),
+                                           compass=args.compass if mode is LocalizationMode.FUSED else CompassUse.OFF),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]
     out = Path(args.out)

@@ -19,14 +19,40 @@ Frames: headings in radians, counter-clockwise, in the episode's start frame (RE
 from __future__ import annotations
 
 import math
+from enum import Enum
+from typing import Any
 
 import numpy as np
 
 from vo_model.manhattan import CompassReading, wrap_quarter
 
-__all__ = ["CompassHeading", "MAX_CANDIDATES", "SETTLE_READINGS"]
+__all__ = ["CompassHeading", "CompassUse", "MAX_CANDIDATES", "SETTLE_READINGS"]
 
 SETTLE_READINGS = 2  # agreeing readings that settle the offset
+
+
+class CompassUse(str, Enum):
+    """When `FusedLocalizer` reads the compass.
+
+    NO_DEPTH (the default of `LocalizerSpec` with the refinement): on the steps whose frame pair
+    has RGB but no depth, where nothing else gives the heading an absolute reference (with depth,
+    the RGB-D alignment's yaw, 0.04-0.08 deg a step, leaves little to add for 15 ms a frame).
+    ALWAYS: on every step with RGB. OFF: never."""
+
+    OFF = "off"
+    NO_DEPTH = "no_depth"
+    ALWAYS = "always"
+
+    @classmethod
+    def of(cls, value: Any) -> CompassUse:
+        """A CompassUse from itself, its value, or a bool (False: OFF, True: ALWAYS)."""
+        if isinstance(value, bool):
+            return cls.ALWAYS if value else cls.OFF
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(f"compass must be one of {', '.join(m.value for m in cls)} or a bool, "
+                             f"got {value!r}") from None
 MAX_CANDIDATES = 60  # readings kept while settling (the oldest go first)
 
 

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
+from sims.localization.compass import CompassUse
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
 from sims.localization.refined import RefineFloors, StepRefiner
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
@@ -45,8 +46,11 @@ class LocalizerSpec:
     the refinement also aligns frame pairs without depth (`refine_rgb_only`; False: the RGB-only
     VOT is fused as it is, `sims.localization.refined.StepRefiner.applies` says why), and whether
     the VOT that starts an RGB-D alignment sees depth alone (`refine_depth_start`, opt-in; False:
-    both modalities, see `sims.localization.vo.FusedLocalizer`), and whether FUSED also fuses the
-    Manhattan-world compass's heading of each RGB frame (`compass`, opt-in; `vo_model.manhattan`)."""
+    both modalities, see `sims.localization.vo.FusedLocalizer`), and when FUSED also fuses the
+    Manhattan-world compass's heading of an RGB frame (`compass`, a
+    `sims.localization.compass.CompassUse` or a bool: NO_DEPTH, the default, on the steps without
+    depth, and only with the refinement, so that the paper's rows have none; ALWAYS or True on
+    every step with RGB; OFF or False never; `vo_model.manhattan`)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -57,7 +61,7 @@ class LocalizerSpec:
     accel_calibrated: bool = True
     refine_rgb_only: bool = False
     refine_depth_start: bool = False
-    compass: bool = False
+    compass: CompassUse | bool = CompassUse.NO_DEPTH
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -66,7 +70,7 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start", "compass"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -74,12 +78,22 @@ class LocalizerSpec:
         object.__setattr__(self, "refine_floors", RefineFloors.of(self.refine_floors))
         if self.accel and self.mode not in (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED):
             raise ValueError(f"accel applies to wheel_imu and fused only, not {self.mode.value}")
-        if self.compass and self.mode is not LocalizationMode.FUSED:
+        if not isinstance(self.compass, (bool, str)):
+            raise TypeError(f"compass must be a CompassUse or a bool, got {self.compass!r}")
+        object.__setattr__(self, "compass", CompassUse.of(self.compass))
+        if self.compass is CompassUse.ALWAYS and self.mode is not LocalizationMode.FUSED:
             raise ValueError(f"compass applies to fused only, not {self.mode.value}")
 
     @property
     def uses_vo(self) -> bool:
         return self.mode in VO_MODES
+
+    @property
+    def uses_compass(self) -> bool:
+        """Whether this localizer reads the compass at all (FUSED; NO_DEPTH only with `refine`)."""
+        if self.mode is not LocalizationMode.FUSED or self.compass is CompassUse.OFF:
+            return False
+        return self.compass is CompassUse.ALWAYS or self.refine
 
     @property
     def refines(self) -> bool:
@@ -103,13 +117,13 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
                    refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
-                   compass: Any | None = None) -> Localizer:
+                   compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement), `accel`
     (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
     FUSED with a refiner, `compass` (a `vo_model.manhattan.ManhattanCompass`; None: no compass)
-    by FUSED (`sims.localization.vo.FusedLocalizer`)."""
+    and `compass_use` (on which steps it is read) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -121,7 +135,7 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
     if mode is LocalizationMode.VO:
         return VoLocalizer(front_end=front_end)
     return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel,
-                          depth_start=depth_start, compass=compass)
+                          depth_start=depth_start, compass=compass, compass_use=compass_use)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -134,7 +148,8 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
                           if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
-                          compass=_compass(env.camera) if spec.compass else None)
+                          compass=_compass(env.camera) if spec.uses_compass else None,
+                          compass_use=spec.compass if spec.uses_compass else CompassUse.OFF)
 
 
 def _compass(camera: Any) -> Any:

@@ -21,7 +21,7 @@ import numpy as np
 
 from fusion import EstimatorConfig, se2
 from sims.localization.base import IntegratingLocalizer, as_pose
-from sims.localization.compass import CompassHeading
+from sims.localization.compass import CompassHeading, CompassUse
 from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw
 from sims.localization.wheel_imu import WheelImuLocalizer
 from sims.world.types import Observation, StepResult
@@ -145,7 +145,7 @@ class FusedLocalizer(WheelImuLocalizer):
                  front_end: VoFrontEnd | None = None,
                  vo_inflation: tuple[float, float, float] | None = None,
                  refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
-                 compass: ManhattanCompass | None = None) -> None:
+                 compass: ManhattanCompass | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
         `depth_start` (opt-in): on an RGB-D step the refiner aligns, the VOT that starts the
         alignment sees depth alone (RGB goes into the alignment), on 51 tokens against 101 (about
@@ -157,10 +157,11 @@ class FusedLocalizer(WheelImuLocalizer):
         `vo_inflation`: variance factors (x, y, yaw) on the VOT's covariance before fusion, for
         a VO whose errors repeat from step to step (a filter that takes them as white over-trusts
         it); None fuses the covariance as the VOT gives it.
-        `compass` (opt-in): a `vo_model.manhattan.ManhattanCompass`; each step's RGB frame (when
-        present and not stale) is read by it and, once `CompassHeading` has learnt the scene's
-        axes in the start frame, fused as an absolute heading (source "compass"), after the
-        step's other readings."""
+        `compass`: a `vo_model.manhattan.ManhattanCompass` (None: none); the RGB frame of each
+        step `compass_use` says (`CompassUse`; ALWAYS: every step with a fresh RGB frame;
+        NO_DEPTH: those without depth) is read by it and, once `CompassHeading` has learnt the
+        scene's axes in the start frame, fused as an absolute heading (source "compass"), after
+        the step's other readings."""
         if not isinstance(depth_start, bool):
             raise TypeError(f"depth_start must be a bool, got {depth_start!r}")
         inflation = np.ones(3) if vo_inflation is None else np.asarray(vo_inflation, dtype=float)
@@ -175,6 +176,7 @@ class FusedLocalizer(WheelImuLocalizer):
         self.last_refined: RefinedStep | None = None
         self._refine_counts = [0, 0]
         self.compass = compass
+        self.compass_use = CompassUse.of(compass_use)
         self._heading = CompassHeading()
         self.last_compass: CompassReading | None = None
 
@@ -214,7 +216,7 @@ class FusedLocalizer(WheelImuLocalizer):
     def update(self, step: StepResult, prev_obs: Observation) -> None:
         with self._est.batch():  # the step's readings processed once
             self._update(step, prev_obs)
-        if self.compass is not None:
+        if self.compass is not None and self.compass_use is not CompassUse.OFF:
             self._add_compass(step, prev_obs)
 
     def _add_compass(self, step: StepResult, prev_obs: Observation) -> None:
@@ -222,12 +224,12 @@ class FusedLocalizer(WheelImuLocalizer):
         readings left (which settles the offset and picks the quarter turn); on the first step
         the start frame's reading counts towards the offset first."""
         self.last_compass = None
-        if self._compass_start is not None:
-            start, self._compass_start = self._compass_start, None
-            if prev_obs.rgb.size:
-                self._heading.heading(self.compass.read(prev_obs.rgb), start, 0.0)
-        if "rgb" not in self.front_end.last_modalities:  # absent, or the same frame again
-            return
+        mods = self.front_end.last_modalities
+        start, self._compass_start = self._compass_start, None
+        if "rgb" not in mods or (self.compass_use is CompassUse.NO_DEPTH and "depth" in mods):
+            return  # RGB absent or the same frame again; or depth there and not asked for
+        if start is not None and prev_obs.rgb.size:
+            self._heading.heading(self.compass.read(prev_obs.rgb), start, 0.0)
         self.last_compass = reading = self.compass.read(step.obs.rgb)
         st = self._est.state()
         h = self._heading.heading(reading, float(st.pose[2]), float(st.cov[2, 2]))

@@ -73,13 +73,21 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("cv2")
 
 
-def test_the_compass_is_for_fused_only_and_a_bool():
+def test_the_compass_is_for_fused_only():
     from sims.localization import LocalizationMode, LocalizerSpec
 
     with pytest.raises(ValueError, match="compass applies to fused only"):
         LocalizerSpec(LocalizationMode.VO, compass=True)
-    with pytest.raises(TypeError, match="compass must be a bool"):
+    with pytest.raises(ValueError, match="compass must be one of off, no_depth, always"):
         LocalizerSpec(LocalizationMode.FUSED, compass="yes")
+    with pytest.raises(TypeError, match="compass must be a CompassUse or a bool"):
+        LocalizerSpec(LocalizationMode.FUSED, compass=1)
+    # the default reads it without depth, and only with the refinement (the paper's rows have none)
+    assert LocalizerSpec(LocalizationMode.FUSED).uses_compass
+    assert not LocalizerSpec(LocalizationMode.FUSED, refine=False).uses_compass
+    assert not LocalizerSpec(LocalizationMode.VO).uses_compass
+    assert LocalizerSpec(LocalizationMode.FUSED, refine=False, compass=True).uses_compass
+    assert not LocalizerSpec(LocalizationMode.FUSED, compass=False).uses_compass
 
 
 @pytest.fixture(scope="module")

@@ -115,13 +115,19 @@ def test_refine_depth_start_starts_the_alignment_elsewhere(tmp_path):
     assert default["ate"] != dstart["ate"]
 
 
-def test_compass_fuses_headings(tmp_path):
-    """--compass: the compass's headings reach the estimator (its health counts them)."""
+def test_compass_fuses_headings_without_depth_by_default(tmp_path):
+    """Depth dropped, the compass's headings reach the estimator (its health counts them) unless
+    --compass off; with depth there, only --compass always reads it."""
     pytest.importorskip("cv2")
-    common = ["--episodes", "1", "--max-steps", "8", "--localization", "fused", "--no-plots", "--drop", "depth"]
-    assert run_cli.main(common + ["--compass", "--out", str(tmp_path / "c")]) == 0
-    ep = json.loads((tmp_path / "c" / "results.json").read_text())["episodes_detail"][0]
-    assert ep["health"]["compass"]["accepted"] >= 1
+    common = ["--episodes", "1", "--max-steps", "8", "--localization", "fused", "--no-plots"]
+    counts = {}
+    for name, extra in [("default", ["--drop", "depth"]), ("off", ["--drop", "depth", "--compass", "off"]),
+                        ("rgbd", []), ("always", ["--compass", "always"])]:
+        assert run_cli.main(common + extra + ["--out", str(tmp_path / name)]) == 0
+        ep = json.loads((tmp_path / name / "results.json").read_text())["episodes_detail"][0]
+        counts[name] = ep["health"].get("compass", {"accepted": 0})["accepted"]
+    assert counts["default"] >= 1 and counts["always"] >= 1
+    assert counts["off"] == 0 and counts["rgbd"] == 0
 
 
 @pytest.mark.parametrize("args", [["--episodes", "0"], ["--localization", "gps"], ["--drop", "lidar"],
@@ -129,7 +135,8 @@ def test_compass_fuses_headings(tmp_path):
                                   ["--refine-floors", "depth_fit", "--localization", "oracle"],
                                   ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"],
                                   ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"],
-                                  ["--refine-depth-start", "--no-refine"], ["--compass", "--localization", "vo"]])
+                                  ["--refine-depth-start", "--no-refine"], ["--compass", "always", "--localization", "vo"],
+                                  ["--compass", "sometimes"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
