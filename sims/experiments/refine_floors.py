@@ -115,8 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     from sims.experiments.faults import Faults, Modality
     from sims.localization import LocalizationMode, LocalizerSpec
 
-    # The floors are fitted against the pair-level covariance: the episodes run without them.
-    spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, refine_floors=False)
+    # The floors are fitted against the pair-level covariance: the episodes run without them, and
+    # without the compass (with depth dropped it would change the headings the floors were fitted on).
+    spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, refine_floors=False,
+                         compass=False)
     results = run_fit_episodes(args, spec, Faults(drop=frozenset(Modality(m) for m in args.drop)))
     report: dict[str, object] = {"split": args.split, "seed": args.seed, "episodes": len(results),
                                  "drop": sorted(args.drop), "modes": {}}
