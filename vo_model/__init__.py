@@ -32,6 +32,7 @@ _EXPORTS = {
     "atomic_write": "files", "file_sha256": "files",
     "RGBDRefiner": "refine", "RefineParams": "refine", "RefineResult": "refine", "RGBDFrame": "refine",
     "PinholeIntrinsics": "refine", "start_guess": "refine",
+    "CompassParams": "manhattan", "CompassReading": "manhattan", "ManhattanCompass": "manhattan",
 }
 
 __all__ = sorted(_EXPORTS)
