@@ -2,8 +2,9 @@
 with each VOT increment refined by dense RGB-D alignment and the accelerometer fused
 (`fused+refine+accel`, what `sims/run.py` runs; `+dstart`: the alignment started from the VOT on
 depth alone, `refine_depth_start`), with the refinement alone (`fused+refine`) and
-without (`fused`), and with the raw VOT (`vo`), against the same episode with oracle
-localization, all in the same run.
+without (`fused`), and with the raw VOT (`vo`), and with depth dropped with and without the
+Manhattan-world compass (`-depth`; the RGB-only pairs are not aligned, the compass reads every
+frame), against the same episode with oracle localization, all in the same run.
 
 Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
 
@@ -30,16 +31,23 @@ sys.path.insert(0, os.fspath(Path(__file__).resolve().parents[1]))
 from sims.world.config import SimConfig
 from sims.world.env import PointNavEnv
 from sims.nav.episodes import episode_list
+from sims.experiments.faults import NO_FAULTS, Faults, Modality
 from sims.experiments.runner import run_episode
 from sims.localization import LocalizationMode, LocalizerSpec
 from sims.nav.policy import PolicyConfig
 
-MODES = {"oracle": LocalizerSpec(LocalizationMode.ORACLE),
-         "fused+refine+accel": LocalizerSpec(LocalizationMode.FUSED, accel=True),  # sims/run.py's fused
-         "fused+refine+accel+dstart": LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_depth_start=True),
-         "fused+refine": LocalizerSpec(LocalizationMode.FUSED),
-         "fused": LocalizerSpec(LocalizationMode.FUSED, refine=False),
-         "vo": LocalizerSpec(LocalizationMode.VO)}
+NO_DEPTH = Faults(drop=frozenset({Modality.DEPTH}))
+# name -> (localizer, the inputs localization loses)
+MODES = {"oracle": (LocalizerSpec(LocalizationMode.ORACLE), NO_FAULTS),
+         "fused+refine+accel": (LocalizerSpec(LocalizationMode.FUSED, accel=True), NO_FAULTS),  # sims/run.py's fused
+         "fused+refine+accel+dstart": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_depth_start=True),
+                                       NO_FAULTS),
+         "fused+refine": (LocalizerSpec(LocalizationMode.FUSED), NO_FAULTS),
+         "fused": (LocalizerSpec(LocalizationMode.FUSED, refine=False), NO_FAULTS),
+         "vo": (LocalizerSpec(LocalizationMode.VO), NO_FAULTS),
+         # depth dropped: what sims/run.py's fused runs then (the compass on every step), and without it
+         "fused+accel+compass -depth": (LocalizerSpec(LocalizationMode.FUSED, accel=True), NO_DEPTH),
+         "fused+accel -depth": (LocalizerSpec(LocalizationMode.FUSED, accel=True, compass=False), NO_DEPTH)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,9 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     ratios: dict[str, list[float]] = {m: [] for m in MODES}
     for _ in range(args.repeats):
         this: dict[str, float] = {}
-        for name, spec in MODES.items():
+        for name, (spec, faults) in MODES.items():
             t0 = time.perf_counter()
-            result = run_episode(env, episode, spec, max_steps=args.steps, policy_config=never_stop)
+            result = run_episode(env, episode, spec, faults, max_steps=args.steps, policy_config=never_stop)
             this[name] = time.perf_counter() - t0
             steps = len(result.true_path) - 1
             if steps != args.steps:
@@ -77,10 +85,10 @@ def main(argv: list[str] | None = None) -> int:
     env.close()
     print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
           f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
-    print(f"{'mode':26s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
+    print(f"{'mode':28s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
     for name in MODES:
         t = statistics.median(times[name])
-        print(f"{name:26s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
+        print(f"{name:28s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
     return 0
 
 

@@ -250,7 +250,11 @@ def format_markdown(summaries: list[dict], settings: dict) -> str:
                 "boundaries." if any("+accel" in s["row"] for s in summaries) else "")
              + (" `fused+refine`: each VOT increment refined by dense RGB-D alignment (from the VOT's "
                 "translation and the gyro's yaw) when the alignment's failure check passes."
-                if any(s["row"].startswith("fused+refine") for s in summaries) else ""), "",
+                if any(s["row"].startswith("fused+refine") for s in summaries) else "")
+             + (" `+compass`: the Manhattan-world compass's heading of every RGB frame fused too "
+                "(`vo_model.manhattan`; fused reads it by default on the steps without depth, so with depth "
+                "dropped the `+compass` row is what `sims/run.py` runs)."
+                if any("+compass" in s["row"] for s in summaries) else ""), "",
              head, "|---|---:|" + "---:|" * len(COLUMNS)]
     for s in summaries:
         cells = " | ".join(f"{s[k]:.3f}" if k in ("success", "spl", "soft_spl") else f"{s[k]:.2f}" for k, _ in COLUMNS)
