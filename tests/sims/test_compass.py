@@ -72,6 +72,8 @@ def test_settle_must_be_a_positive_int(settle):
 torch = pytest.importorskip("torch")
 pytest.importorskip("cv2")
 
+from tests.sims.test_vo_modes import checkpoint  # noqa: E402,F401  (the small untrained VOT fixture)
+
 
 def test_the_compass_is_for_fused_only():
     from sims.localization import LocalizationMode, LocalizerSpec
@@ -88,18 +90,6 @@ def test_the_compass_is_for_fused_only():
     assert not LocalizerSpec(LocalizationMode.VO).uses_compass
     assert LocalizerSpec(LocalizationMode.FUSED, refine=False, compass=True).uses_compass
     assert not LocalizerSpec(LocalizationMode.FUSED, compass=False).uses_compass
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """A small untrained VOT: behaviour, not accuracy."""
-    from vo_model import VOT, named_config, save_checkpoint
-
-    torch.manual_seed(0)
-    model = VOT(named_config("tiny", dim=32, depth=1, heads=2))
-    path = tmp_path_factory.mktemp("vot") / "tiny_untrained"
-    save_checkpoint(path, model)
-    return path
 
 
 @pytest.mark.parametrize("drop,fused", [("depth", True), ("rgb", False)])
