@@ -14,7 +14,7 @@ theta mod 90 deg). The estimate is the weighted circular mode of 4 psi, refined 
 mean of the segments within `inlier_deg` of it.
 
 It is a reference without drift, unlike every relative one: the heading error it leaves does
-not grow with the path (the README's "Fused with depth dropped" has the measurements). What it
+not grow with the path (the README's "The Manhattan-world compass" has the measurements). What it
 assumes: a level camera, and a scene whose straight edges mostly follow two orthogonal horizontal
 axes; a view of a blank wall gives no reading (`CompassReading.ok` False), and a view dominated by
 edges off those axes gives a wrong one, which a filter's Mahalanobis gate must catch.
