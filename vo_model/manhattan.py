@@ -35,9 +35,10 @@ __all__ = ["CompassParams", "CompassReading", "ManhattanCompass", "wrap_quarter"
 QUARTER = math.pi / 2.0
 
 
-def wrap_quarter(angle: float) -> float:
-    """`angle` (rad) modulo 90 degrees, in [-pi/4, pi/4)."""
-    return (float(angle) + QUARTER / 2.0) % QUARTER - QUARTER / 2.0
+def wrap_quarter(angle):
+    """`angle` (rad; a float or an array) modulo 90 degrees, in [-pi/4, pi/4); a float for a float."""
+    out = (np.asarray(angle, dtype=float) + QUARTER / 2.0) % QUARTER - QUARTER / 2.0
+    return float(out) if out.ndim == 0 else out
 
 
 @dataclass(frozen=True)

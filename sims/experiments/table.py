@@ -127,8 +127,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         # The refinement with the depth-fit floors on its covariance (opt-in in the localizer).
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=True, accel=accel,
                                   floors=RefineFloors.DEPTH_FIT) for accel in (False, True))
-        # The default system with the Manhattan-world compass (opt-in in the localizer), which
-        # reads RGB: without it the row would be the one above.
+        # The default system with the Manhattan-world compass on every RGB frame (fused reads it
+        # by default on the steps without depth, so the depth-dropped row is what sims/run.py runs;
+        # the rows above keep it off). RGB dropped, it reads nothing: that row would be one above.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, compass=True)
                     for drop in (frozenset(), frozenset({Modality.DEPTH})))
     return rows

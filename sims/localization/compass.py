@@ -9,9 +9,10 @@ the first reading alone, because a view can read a wrong mode (a checkerboard fl
 lie 45 degrees off its axes), and an offset 45 degrees off would make every later reading
 disagree. `FusedLocalizer` reads the start frame too, whose heading is known exactly; the
 estimate at the next readings is still the gyro's short-term one (about 0.1 deg a step), so two
-agreeing readings settle it early in the episode, before the gyro's bias has moved the heading. From then on each reading becomes an
-absolute heading in the start frame: the reading minus the offset, on the quarter turn nearest
-the estimate, with the offset's variance added to the reading's.
+agreeing readings settle it early in the episode, before the gyro's bias has moved the heading.
+From then on each reading becomes an absolute heading in the start frame: the reading minus the
+offset, on the quarter turn nearest the estimate, with the offset's variance added to the
+reading's.
 
 Frames: headings in radians, counter-clockwise, in the episode's start frame (REP-103).
 """
@@ -29,6 +30,7 @@ from vo_model.manhattan import CompassReading, wrap_quarter
 __all__ = ["CompassHeading", "CompassUse", "MAX_CANDIDATES", "SETTLE_READINGS"]
 
 SETTLE_READINGS = 2  # agreeing readings that settle the offset
+MAX_CANDIDATES = 60  # readings kept while settling (the oldest go first)
 
 
 class CompassUse(str, Enum):
@@ -36,7 +38,8 @@ class CompassUse(str, Enum):
 
     NO_DEPTH (the default of `LocalizerSpec` with the refinement): on the steps whose frame pair
     has RGB but no depth, where nothing else gives the heading an absolute reference (with depth,
-    the RGB-D alignment's yaw, 0.04-0.08 deg a step, leaves little to add for 15 ms a frame).
+    the RGB-D alignment's yaw, 0.04-0.08 deg a step, leaves little to add for the compass's cost:
+    13.5 ms a frame on the 600 val frames, about 5 ms a step in `benchmarks/bench_episode.py`).
     ALWAYS: on every step with RGB. OFF: never."""
 
     OFF = "off"
@@ -53,7 +56,6 @@ class CompassUse(str, Enum):
         except ValueError:
             raise ValueError(f"compass must be one of {', '.join(m.value for m in cls)} or a bool, "
                              f"got {value!r}") from None
-MAX_CANDIDATES = 60  # readings kept while settling (the oldest go first)
 
 
 class CompassHeading:
@@ -74,8 +76,7 @@ class CompassHeading:
     def _try_settle(self) -> None:
         a = np.array([c[0] for c in self._candidates])
         v = np.array([c[1] for c in self._candidates])
-        diff = np.abs((a[:, None] - a[None, :] + math.pi / 4) % (math.pi / 2) - math.pi / 4)
-        agree = diff <= 3.0 * np.sqrt(v[:, None] + v[None, :])
+        agree = np.abs(wrap_quarter(a[:, None] - a[None, :])) <= 3.0 * np.sqrt(v[:, None] + v[None, :])
         best = int(np.argmax(agree.sum(axis=1)))
         members = agree[best]
         if int(members.sum()) < self.settle:

@@ -148,8 +148,7 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
                           if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
-                          compass=_compass(env.camera) if spec.uses_compass else None,
-                          compass_use=spec.compass if spec.uses_compass else CompassUse.OFF)
+                          compass=_compass(env.camera) if spec.uses_compass else None, compass_use=spec.compass)
 
 
 def _compass(camera: Any) -> Any:
