@@ -6,7 +6,7 @@ without (`fused`), and with the raw VOT (`vo`), and with depth dropped with and 
 Manhattan-world compass (`-depth`; the RGB-only pairs are not aligned, the compass reads every
 frame), against the same episode with oracle localization, all in the same run.
 
-Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N]
+Run: python benchmarks/bench_episode.py [--repeats N] [--steps N] [--threads N] [--modes M ...]
 
 Every mode runs the same val episode for exactly `--steps` steps: the policy's stop distance is
 set to 1 um so that no mode stops early, and each step renders, applies the noise models, plans and
@@ -56,9 +56,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs per mode (default 3)")
     ap.add_argument("--steps", type=int, default=500, help="steps per episode (default 500)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads of the VOT (default 1)")
+    ap.add_argument("--modes", nargs="+", choices=[m for m in MODES if m != "oracle"], metavar="MODE",
+                    help="the modes to time against the oracle episode (default: all of "
+                         + ", ".join(m for m in MODES if m != "oracle") + ")")
     args = ap.parse_args(argv)
     if args.repeats < 1 or not 1 <= args.steps <= 500:
         ap.error("--repeats must be >= 1 and --steps in 1..500")
+    modes = {name: MODES[name] for name in MODES if name == "oracle" or args.modes is None or name in args.modes}
     import torch
 
     from sims.localization import cached_front_end
@@ -68,25 +72,25 @@ def main(argv: list[str] | None = None) -> int:
     env = PointNavEnv(SimConfig())
     episode = episode_list("val", 1, seed=0)[0]
     never_stop = PolicyConfig(stop_distance=1e-6)
-    times: dict[str, list[float]] = {m: [] for m in MODES}
-    ratios: dict[str, list[float]] = {m: [] for m in MODES}
+    times: dict[str, list[float]] = {m: [] for m in modes}
+    ratios: dict[str, list[float]] = {m: [] for m in modes}
     for _ in range(args.repeats):
         this: dict[str, float] = {}
-        for name, (spec, faults) in MODES.items():
+        for name, (spec, faults) in modes.items():
             t0 = time.perf_counter()
             result = run_episode(env, episode, spec, faults, max_steps=args.steps, policy_config=never_stop)
             this[name] = time.perf_counter() - t0
             steps = len(result.true_path) - 1
             if steps != args.steps:
                 raise RuntimeError(f"{name} ran {steps} steps, not {args.steps}")
-        for name in MODES:
+        for name in modes:
             times[name].append(this[name])
             ratios[name].append(this[name] / this["oracle"])
     env.close()
     print(f"{args.steps}-step val episode {episode.episode_id} (scene {episode.scene_seed}), "
           f"{args.repeats} repeats, VOT on {args.threads} torch thread(s); medians")
     print(f"{'mode':28s} {'wall s':>8s} {'ms/step':>8s} {'x oracle':>9s}")
-    for name in MODES:
+    for name in modes:
         t = statistics.median(times[name])
         print(f"{name:28s} {t:8.2f} {1e3 * t / args.steps:8.2f} {statistics.median(ratios[name]):9.2f}")
     return 0

@@ -47,6 +47,7 @@ import numpy as np
 
 from fusion import se2
 from vo_model import planar_kernels
+from vo_model.imageops import FrameMemo
 
 __all__ = [
     "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
@@ -373,9 +374,18 @@ def _pyramid(k: PinholeIntrinsics, levels: int, depth0: np.ndarray, gray0: np.nd
         i1 = cv2.pyrDown(i1.astype(np.float32)) if i1 is not None else None
         d0 = d0[::2, ::2]
         d1 = d1[::2, ::2] if d1 is not None else None
-        h, w = d0.shape
-        out.append((PinholeIntrinsics(w, h, kk.fx / 2, kk.fy / 2, kk.cx / 2, kk.cy / 2), d0, i0, i1, d1))
+        out.append((_half(kk), d0, i0, i1, d1))
     return out
+
+
+def _half(k: PinholeIntrinsics) -> PinholeIntrinsics:
+    """The camera of the next pyramid level: every second pixel (pixel u' is pixel 2u')."""
+    return PinholeIntrinsics((k.width + 1) // 2, (k.height + 1) // 2, k.fx / 2, k.fy / 2, k.cx / 2, k.cy / 2)
+
+
+def _gray_u8(gray: np.ndarray | None) -> np.ndarray | None:
+    """A pyramid level's float grey image as the uint8 image OpenCV's odometry takes."""
+    return None if gray is None else np.clip(np.rint(gray), 0, 255).astype(np.uint8)
 
 
 def _resize_gray(gray: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -448,6 +458,9 @@ class RefineParams:
     `aligner`: 'opencv' runs ``cv2.Odometry`` (6-DoF, on frame t+1 pre-warped by the guess) and
     then the planar Gauss-Newton alignment from its result for `polish_iterations` iterations on
     the finest levels (finest first; empty: no polish); 'gauss-newton' runs only the planar Gauss-Newton, on every level, from the guess.
+    `opencv_level`: the pyramid level of the working size at which OpenCV aligns (0: the working
+    size; 1: half of it, with the iterations and gradient thresholds of levels 1 and up), leaving
+    the finer levels to the polish; it must be below the number of polish levels.
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
     points at the finest level of the Gauss-Newton and the covariance.
@@ -485,6 +498,7 @@ class RefineParams:
     curvature_step: tuple[float, float, float] | None = (0.01, 0.01, 0.005)
     aligner: str = "opencv"
     polish_iterations: tuple[int, ...] = (4, 4)
+    opencv_level: int = 0
     step_tolerance: float = 1e-4
     max_last_step: float = 0.005
     cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
@@ -518,6 +532,10 @@ class RefineParams:
         if len(self.polish_iterations) > len(self.iterations) or any(int(v) < 1 for v in self.polish_iterations):
             raise ValueError(f"params.polish_iterations must be at most {len(self.iterations)} counts >= 1, "
                              f"got {self.polish_iterations!r}")
+        if not 0 <= int(self.opencv_level) < max(1, len(self.polish_iterations)) or \
+                int(self.opencv_level) >= len(self.iterations):
+            raise ValueError(f"params.opencv_level must be in 0..{max(0, len(self.polish_iterations) - 1)} "
+                             f"(below the polish levels and the iteration levels), got {self.opencv_level!r}")
         if not (math.isfinite(self.step_tolerance) and self.step_tolerance > 0):
             raise ValueError(f"params.step_tolerance must be > 0, got {self.step_tolerance}")
         if not (math.isfinite(self.max_last_step) and self.max_last_step > 0):
@@ -587,21 +605,27 @@ class RGBDRefiner:
         w, h = p.size if p.size is not None else (self.intrinsics.width, self.intrinsics.height)
         self.work = self.intrinsics.resized(int(w), int(h))
         self._prior = floor_depth_prior(self.work, p.mount_height, p.floor_prior_max_depth)
+        self._opencv_k = self.work
+        for _ in range(int(p.opencv_level)):
+            self._opencv_k = _half(self._opencv_k)
         self._odometry: dict[str, Any] = {}
+        # In a stream, frame t+1 of one pair is frame t of the next: each is resized once.
+        self._frames = FrameMemo(4)
 
     def _odo(self, mode: str):
         if mode not in self._odometry:
             cv2, p = self._cv2, self.params
             s = cv2.OdometrySettings()
-            s.setCameraMatrix(self.work.matrix().astype(np.float32))
-            n = len(p.iterations)
+            lvl = int(p.opencv_level)
+            s.setCameraMatrix(self._opencv_k.matrix().astype(np.float32))
+            n = len(p.iterations) - lvl
             # OpenCV 5.1's Python binding reads these two settings from the first column of an
             # n x n matrix; a plain vector is misread (a single level, or a crash).
             it = np.zeros((n, n), np.int32)
-            it[:, 0] = p.iterations
+            it[:, 0] = p.iterations[lvl:]
             s.setIterCounts(it)
             gm = np.zeros((n, n), np.float32)
-            gm[:, 0] = p.min_gradient
+            gm[:, 0] = p.min_gradient[lvl:]
             s.setMinGradientMagnitudes(gm)
             s.setMinDepth(p.min_depth)
             s.setMaxDepth(p.max_depth)
@@ -674,16 +698,20 @@ class RGBDRefiner:
         gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
         gn_iters = tuple(p.iterations) if (mode == "rgb" or p.aligner == "gauss-newton") else tuple(p.polish_iterations)
         n_gn = len(gn_iters)
-        planar = {"dz": 0.0, "tilt": 0.0}
-        inc, aligned = g, True
-        if mode != "rgb" and p.aligner == "opencv":
-            tcam, aligned = self._opencv(mode, gray0, d0, gray1, d1, g)
-            if tcam is None:
-                return self._unusable(g, gcov, "alignment failed", mode, {})
-            inc, planar = camera_to_se2(tcam, p.mount_height)
         use_rgb = mode != "depth"
         pyr = _pyramid(k, max(1, n_gn), d0, gray0 if use_rgb else None, gray1 if use_rgb else None,
                        d1 if mode != "rgb" else None)
+        planar = {"dz": 0.0, "tilt": 0.0}
+        inc, aligned = g, True
+        if mode != "rgb" and p.aligner == "opencv":
+            if p.opencv_level:
+                lk, ld0, lg0, lg1, ld1 = pyr[p.opencv_level]
+                tcam, aligned = self._opencv(mode, _gray_u8(lg0), ld0, _gray_u8(lg1), ld1, g, lk)
+            else:
+                tcam, aligned = self._opencv(mode, gray0, d0, gray1, d1, g)
+            if tcam is None:
+                return self._unusable(g, gcov, "alignment failed", mode, {})
+            inc, planar = camera_to_se2(tcam, p.mount_height)
         levels = [_Level(kk, dd0, i0, i1, dd1, p.point_stride if lvl == 0 else 1, p.min_gradient[lvl],
                          p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr)]
         if n_gn > 0:
@@ -728,21 +756,32 @@ class RGBDRefiner:
         w, h = k.width, k.height
         gray0 = gray1 = None
         if mode != "depth":
-            gray0 = _resize_gray(cv2.cvtColor(rgb0, cv2.COLOR_RGB2GRAY), w, h)
-            gray1 = _resize_gray(cv2.cvtColor(rgb1, cv2.COLOR_RGB2GRAY), w, h)
+            gray0, gray1 = (self._frames.get("gray", x, self._working_gray) for x in (rgb0, rgb1))
         if mode == "rgb":
             return gray0, self._prior, gray1, self._prior
-        d0, d1 = (_resize_depth(np.minimum(d, p.max_depth + 1.0), w, h) for d in (dep0, dep1))
-        d0 = np.where(d0 <= p.max_depth, d0, 0.0).astype(np.float32)
-        d1 = np.where(d1 <= p.max_depth, d1, 0.0).astype(np.float32)
+        d0, d1 = (self._frames.get("depth", x, self._working_depth) for x in (dep0, dep1))
         return gray0, d0, gray1, d1
 
+    def _working_gray(self, rgb: np.ndarray) -> np.ndarray:
+        g = _resize_gray(self._cv2.cvtColor(rgb, self._cv2.COLOR_RGB2GRAY), self.work.width, self.work.height)
+        g.setflags(write=False)  # shared by the pairs the frame belongs to
+        return g
+
+    def _working_depth(self, depth: np.ndarray) -> np.ndarray:
+        p = self.params
+        d = _resize_depth(np.minimum(depth, p.max_depth + 1.0), self.work.width, self.work.height)
+        d = np.where(d <= p.max_depth, d, 0.0).astype(np.float32)
+        d.setflags(write=False)
+        return d
+
     def _opencv(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
-                d1: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray | None, bool]:
-        """OpenCV's 6-DoF alignment of frame t with frame t+1 pre-warped by the guess; returns
-        (camera t+1 in camera t (4x4) or None, OpenCV's success flag)."""
+                d1: np.ndarray, guess: np.ndarray, k: PinholeIntrinsics | None = None
+                ) -> tuple[np.ndarray | None, bool]:
+        """OpenCV's 6-DoF alignment of frame t with frame t+1 pre-warped by the guess, on images
+        of camera `k` (None: the working size; else that of level `opencv_level`); returns (camera
+        t+1 in camera t (4x4) or None, OpenCV's success flag)."""
         cv2 = self._cv2
-        (img0, dep0, img1, dep1, mask1), gcam = self.prewarped_frames(gray0, d0, gray1, d1, guess)
+        (img0, dep0, img1, dep1, mask1), gcam = self.prewarped_frames(gray0, d0, gray1, d1, guess, k)
         src = cv2.OdometryFrame(image=img0, depth=dep0)
         dst = cv2.OdometryFrame(image=img1, depth=dep1, mask=mask1)
         odo = self._odo(mode)
@@ -758,11 +797,13 @@ class RGBDRefiner:
         return _inv(np.asarray(rt, dtype=float)) @ gcam, bool(cv_ok)
 
     def prewarped_frames(self, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
-                         d1: np.ndarray, guess: np.ndarray) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """What OpenCV aligns, at the working size: ((grey t uint8, depth t float32 m, grey of
-        frame t+1 re-rendered from where camera t is if `guess` is right, its depth, its mask of
-        pixels seen (uint8 255)), the guess as a camera transform (4x4))."""
-        k, p = self.work, self.params
+                         d1: np.ndarray, guess: np.ndarray, k: PinholeIntrinsics | None = None
+                         ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """What OpenCV aligns, at the working size (or that of camera `k`): ((grey t uint8,
+        depth t float32 m, grey of frame t+1 re-rendered from where camera t is if `guess` is
+        right, its depth, its mask of pixels seen (uint8 255)), the guess as a camera transform
+        (4x4))."""
+        k, p = (self.work if k is None else k), self.params
         h, w = k.height, k.width
         gcam = se2_to_camera(guess, p.mount_height)
         src_img = gray1 if gray1 is not None else np.zeros((h, w), np.uint8)

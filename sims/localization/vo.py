@@ -55,6 +55,10 @@ class VoFrontEnd:
             model, _ = load_checkpoint(checkpoint if checkpoint is not None else default_checkpoint())
         self.model = model
         self.last_modalities: tuple[str, ...] = ()
+        from vo_model.imageops import FrameMemo
+
+        # Frame t+1 of a step is frame t of the next: each frame is resized once.
+        self._frames = FrameMemo(4)
 
     def _present(self, a: np.ndarray, b: np.ndarray) -> bool:
         if a is None or b is None or a.size == 0 or b.size == 0:
@@ -97,15 +101,26 @@ class VoFrontEnd:
             present = self.present_modalities(step, prev_obs)
         self.last_modalities = present
         mods = [m for m in present if only is None or m in only]
-        kw: dict[str, np.ndarray] = {}
-        if "rgb" in mods:
-            kw.update(rgb_t=self._fit(prev_obs.rgb), rgb_t1=self._fit(step.obs.rgb))
-        if "depth" in mods:
-            kw.update(depth_t=self._fit(prev_obs.depth), depth_t1=self._fit(step.obs.depth))
+        kw: dict[str, Any] = {}
+        for m in mods:
+            kw[f"{m}_t"] = self._frames.get(m, prev_obs.rgb if m == "rgb" else prev_obs.depth, self._model_frame(m))
+            kw[f"{m}_t1"] = self._frames.get(m, step.obs.rgb if m == "rgb" else step.obs.depth, self._model_frame(m))
         if not mods and not action_only:
             return None
-        mean, cov = self.model.predict(int(step.action), **kw)
+        mean, cov = self.model.predict(int(step.action), resize=False, **kw)
         return np.asarray(mean, dtype=float), 0.5 * (cov + cov.T)
+
+    def _model_frame(self, modality: str):
+        """The conversion of a raw frame of `modality` into the model's input at its frame size
+        (what `VOT.predict` does with `resize=True`): cropped to the aspect ratio, then RGB
+        (H, W, 3) float32 in [0, 1] area-resized, or depth (H, W) float32 metres nearest-resized."""
+        from vo_model.imageops import depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
+
+        cfg = self.model.config
+        h, w = cfg.frame_height, cfg.frame_width
+        if modality == "rgb":
+            return lambda x: resize_rgb(rgb_to_tensor(self._fit(x), "rgb"), h, w).movedim(-3, -1)
+        return lambda x: resize_depth(depth_to_tensor(self._fit(x), "depth"), h, w)[0]
 
 
 class VoLocalizer(IntegratingLocalizer):
