@@ -461,6 +461,8 @@ class RefineParams:
     `opencv_level`: the pyramid level of the working size at which OpenCV aligns (0: the working
     size; 1: half of it, with the iterations and gradient thresholds of levels 1 and up), leaving
     the finer levels to the polish; it must be below the number of polish levels.
+    `planar_fallback`: where the 'opencv' alignment fails its check, align again with the planar
+    Gauss-Newton alone (every level, from the guess) and use that result when it passes.
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
     points at the finest level of the Gauss-Newton and the covariance.
@@ -499,6 +501,7 @@ class RefineParams:
     aligner: str = "opencv"
     polish_iterations: tuple[int, ...] = (4, 4)
     opencv_level: int = 0
+    planar_fallback: bool = True
     step_tolerance: float = 1e-4
     max_last_step: float = 0.005
     cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
@@ -694,23 +697,42 @@ class RGBDRefiner:
         mode = "rgbd" if has_rgb and has_depth else "rgb" if has_rgb else "depth" if has_depth else ""
         if not mode:
             return self._unusable(g, gcov, "no image pair", "", {})
-        k = self.work
         gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
-        gn_iters = tuple(p.iterations) if (mode == "rgb" or p.aligner == "gauss-newton") else tuple(p.polish_iterations)
+        opencv = mode != "rgb" and p.aligner == "opencv"
+        result = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv)
+        if opencv and not result.ok and p.planar_fallback:
+            # OpenCV's 6-DoF alignment flags a few per cent of pairs (most often a result off
+            # the plane of motion) whose planar alignment from the same start is fine: the
+            # planar Gauss-Newton on every level, with the same checks, is the second opinion.
+            second = self._align(mode, gray0, d0, gray1, d1, g, gcov, False)
+            if second.ok:
+                second.diagnostics["planar_fallback"] = 1.0
+                result = second
+        result.diagnostics["seconds"] = time.perf_counter() - start
+        result.diagnostics["cpu_seconds"] = time.process_time() - cpu_start
+        return result
+
+    def _align(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
+               d1: np.ndarray, g: np.ndarray, gcov: np.ndarray | None, opencv: bool) -> RefineResult:
+        """One alignment of the working images from the guess `g`, with its covariance and its
+        failure check: OpenCV's 6-DoF alignment polished by the planar Gauss-Newton on the finest
+        levels when `opencv`, else the planar Gauss-Newton on every level."""
+        p, k = self.params, self.work
+        gn_iters = tuple(p.polish_iterations) if opencv else tuple(p.iterations)
         n_gn = len(gn_iters)
         use_rgb = mode != "depth"
         pyr = _pyramid(k, max(1, n_gn), d0, gray0 if use_rgb else None, gray1 if use_rgb else None,
                        d1 if mode != "rgb" else None)
         planar = {"dz": 0.0, "tilt": 0.0}
         inc, aligned = g, True
-        if mode != "rgb" and p.aligner == "opencv":
+        if opencv:
             if p.opencv_level:
                 lk, ld0, lg0, lg1, ld1 = pyr[p.opencv_level]
                 tcam, aligned = self._opencv(mode, _gray_u8(lg0), ld0, _gray_u8(lg1), ld1, g, lk)
             else:
                 tcam, aligned = self._opencv(mode, gray0, d0, gray1, d1, g)
             if tcam is None:
-                return self._unusable(g, gcov, "alignment failed", mode, {})
+                return self._unusable(g, gcov, "alignment failed", mode, {"planar_fallback": 0.0})
             inc, planar = camera_to_se2(tcam, p.mount_height)
         levels = [_Level(kk, dd0, i0, i1, dd1, p.point_stride if lvl == 0 else 1, p.min_gradient[lvl],
                          p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr)]
@@ -726,7 +748,7 @@ class RGBDRefiner:
             "points": float(stats["points"]), "inlier_fraction": float(stats["inlier_fraction"]),
             "sigma_photometric": float(stats["sigma_i"]), "sigma_depth": float(stats["sigma_d"]),
             "dz": planar["dz"], "tilt_deg": math.degrees(planar["tilt"]),
-            "aligned": float(bool(aligned)),
+            "aligned": float(bool(aligned)), "planar_fallback": 0.0,
         }
         corr = inc - g
         corr[2] = se2.wrap_angle(float(corr[2]))
@@ -743,8 +765,6 @@ class RGBDRefiner:
             reason = "not planar"
         elif diag.get("correction_chi2", 0.0) > p.max_correction_chi2:
             reason = "correction too large"
-        diag["seconds"] = time.perf_counter() - start
-        diag["cpu_seconds"] = time.process_time() - cpu_start
         return RefineResult(inc, cov, not reason, reason, mode, diag)
 
     def _working_images(self, mode: str, rgb0: np.ndarray | None, dep0: np.ndarray | None,
