@@ -75,6 +75,25 @@ def test_fused_uses_the_vo_increments(env, checkpoint):
     assert np.abs(with_vo.est_path - wheel_imu.est_path).max() > 1e-6
 
 
+def test_front_end_converts_each_frame_once_and_predicts_what_the_model_does(env, checkpoint):
+    """The front end resizes each frame once (frame t+1 of a step is frame t of the next); its
+    increments are exactly `VOT.predict` on the raw frames."""
+    from sims.localization.vo import VoFrontEnd
+    from sims.world.types import Action
+
+    fe = VoFrontEnd(checkpoint)
+    prev = env.reset(episode_list(Split.VAL, 1, seed=3)[0])
+    for action in (Action.FORWARD, Action.LEFT, Action.FORWARD):
+        step = env.step(action)
+        mean, cov = fe.predict(step, prev, action_only=False)
+        want, want_cov = fe.model.predict(int(action), rgb_t=fe._fit(prev.rgb), rgb_t1=fe._fit(step.obs.rgb),
+                                          depth_t=fe._fit(prev.depth), depth_t1=fe._fit(step.obs.depth))
+        np.testing.assert_array_equal(mean, want)
+        np.testing.assert_array_equal(cov, 0.5 * (want_cov + want_cov.T))
+        prev = step.obs
+    assert (fe._frames.hits, fe._frames.misses) == (4, 8)
+
+
 def test_run_cli_with_vo_modes_and_a_mid_episode_drop(checkpoint, tmp_path):
     import json
     from sims.experiments import run as run_cli

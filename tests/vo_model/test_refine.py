@@ -236,6 +236,54 @@ def test_reduced_size_matches(k):
     assert dt < 0.006 and dyaw < 0.1, (dt, dyaw)
 
 
+def test_opencv_at_half_size_leaves_the_working_size_to_the_polish(k):
+    inc = (0.25, 0.02, math.radians(2.0))
+    f0, f1 = pair((0.3, -0.2, 0.4), inc, k)
+    half = RGBDRefiner(k, RefineParams(opencv_level=1))
+    assert half._opencv_k.width == (W + 1) // 2 and half._opencv_k.fx == pytest.approx(k.fx / 2)
+    r = half.refine(f0, f1, np.asarray(inc) + (0.03, -0.025, math.radians(1.0)))
+    assert r.ok, r.reason
+    dt, dyaw = _err(r.increment, inc)
+    assert dt < 0.004 and dyaw < 0.05, (dt, dyaw)
+    with pytest.raises(ValueError, match="params.opencv_level"):
+        RefineParams(opencv_level=2)  # the polish has two levels
+    with pytest.raises(ValueError, match="params.opencv_level"):
+        RefineParams(opencv_level=-1)
+
+
+def test_planar_fallback_is_the_second_opinion_where_opencv_fails_the_check(k):
+    # A planarity limit no 6-DoF result meets makes every OpenCV alignment fail its check: the
+    # planar Gauss-Newton from the same start must then give the result, and say so.
+    inc = (0.25, -0.02, math.radians(-3.0))
+    f0, f1 = pair((0.0, 0.3, -0.5), inc, k)
+    guess = np.asarray(inc) + (0.03, 0.02, math.radians(1.0))
+    strict = dict(max_dz=1e-9, max_tilt_deg=1e-9)
+    r = RGBDRefiner(k, RefineParams(planar_fallback=False, **strict)).refine(f0, f1, guess)
+    assert not r.ok and r.reason == "not planar" and r.diagnostics["planar_fallback"] == 0.0
+    r = RGBDRefiner(k, RefineParams(**strict)).refine(f0, f1, guess)
+    assert r.ok and r.reason == "" and r.diagnostics["planar_fallback"] == 1.0
+    dt, dyaw = _err(r.increment, inc)
+    assert dt < 0.004 and dyaw < 0.05, (dt, dyaw)
+    assert r.diagnostics["dz"] == 0.0 and r.diagnostics["seconds"] > 0
+    # A pair OpenCV aligns within the limits never reaches the fallback.
+    r = RGBDRefiner(k).refine(f0, f1, guess)
+    assert r.ok and r.diagnostics["planar_fallback"] == 0.0 and r.diagnostics["dz"] != 0.0
+
+
+def test_a_stream_of_pairs_gives_what_single_pairs_give(k):
+    # The refiner keeps the working images of the last frames (frame t+1 of a pair is frame t of
+    # the next); a stream must give exactly what fresh refiners give pair by pair.
+    poses = [(0.0, 0.0, 0.0), (0.25, 0.01, 0.02), (0.27, 0.0, 0.55), (0.5, 0.1, 0.56)]
+    frames = [RGBDFrame(*render(p, k)) for p in poses]
+    stream = RGBDRefiner(k, RefineParams(size=(80, 45)))
+    for f0, f1 in zip(frames, frames[1:]):
+        a = stream.refine(f0, f1, (0.2, 0.0, 0.0))
+        b = RGBDRefiner(k, RefineParams(size=(80, 45))).refine(f0, f1, (0.2, 0.0, 0.0))
+        np.testing.assert_array_equal(a.increment, b.increment)
+        np.testing.assert_array_equal(a.cov, b.cov)
+    assert stream._frames.hits == 4  # frames 1 and 2, as RGB and as depth
+
+
 def test_check_fires_on_a_bad_start_and_blank_frames(refiner, k):
     inc = (0.25, 0.0, 0.0)
     f0, f1 = pair((0.0, 0.0, 0.0), inc, k)
