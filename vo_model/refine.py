@@ -461,8 +461,13 @@ class RefineParams:
     `opencv_level`: the pyramid level of the working size at which OpenCV aligns (0: the working
     size; 1: half of it, with the iterations and gradient thresholds of levels 1 and up), leaving
     the finer levels to the polish; it must be below the number of polish levels.
-    `planar_fallback`: where the 'opencv' alignment fails its check, align again with the planar
-    Gauss-Newton alone (every level, from the guess) and use that result when it passes.
+    `planar_fallback`: where the 'opencv' alignment fails its check for one of
+    `fallback_reasons`, align again with the planar Gauss-Newton alone (every level, from the
+    guess) and use that result when it passes, with `fallback_floor` (m, m, rad) added in
+    quadrature to its standard deviations (fitted on the train pairs it rescues, whose calibrated
+    covariance alone covered 81 % of their errors within 2 sigma). The other reasons are left
+    alone: where OpenCV's correction was implausibly large or its depths disagreed, the planar
+    result that passes is as often a few centimetres off.
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
     points at the finest level of the Gauss-Newton and the covariance.
@@ -502,6 +507,8 @@ class RefineParams:
     polish_iterations: tuple[int, ...] = (4, 4)
     opencv_level: int = 0
     planar_fallback: bool = True
+    fallback_reasons: tuple[str, ...] = ("not planar", "alignment failed")
+    fallback_floor: tuple[float, float, float] = (0.005, 0.005, math.radians(0.1))
     step_tolerance: float = 1e-4
     max_last_step: float = 0.005
     cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
@@ -539,6 +546,11 @@ class RefineParams:
                 int(self.opencv_level) >= len(self.iterations):
             raise ValueError(f"params.opencv_level must be in 0..{max(0, len(self.polish_iterations) - 1)} "
                              f"(below the polish levels and the iteration levels), got {self.opencv_level!r}")
+        reasons = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large")
+        if any(r not in reasons for r in self.fallback_reasons):
+            raise ValueError(f"params.fallback_reasons must be among {', '.join(reasons)}, got {self.fallback_reasons!r}")
+        if len(self.fallback_floor) != 3 or not all(math.isfinite(v) and v >= 0 for v in self.fallback_floor):
+            raise ValueError(f"params.fallback_floor must be 3 stds >= 0 (m, m, rad), got {self.fallback_floor!r}")
         if not (math.isfinite(self.step_tolerance) and self.step_tolerance > 0):
             raise ValueError(f"params.step_tolerance must be > 0, got {self.step_tolerance}")
         if not (math.isfinite(self.max_last_step) and self.max_last_step > 0):
@@ -700,14 +712,15 @@ class RGBDRefiner:
         gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
         opencv = mode != "rgb" and p.aligner == "opencv"
         result = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv)
-        if opencv and not result.ok and p.planar_fallback:
+        if opencv and not result.ok and p.planar_fallback and result.reason in p.fallback_reasons:
             # OpenCV's 6-DoF alignment flags a few per cent of pairs (most often a result off
             # the plane of motion) whose planar alignment from the same start is fine: the
             # planar Gauss-Newton on every level, with the same checks, is the second opinion.
             second = self._align(mode, gray0, d0, gray1, d1, g, gcov, False)
             if second.ok:
                 second.diagnostics["planar_fallback"] = 1.0
-                result = second
+                cov = second.cov + np.diag(np.square(np.asarray(p.fallback_floor, dtype=float)))
+                result = RefineResult(second.increment, cov, True, "", mode, second.diagnostics)
         result.diagnostics["seconds"] = time.perf_counter() - start
         result.diagnostics["cpu_seconds"] = time.process_time() - cpu_start
         return result
