@@ -265,6 +265,18 @@ def test_planar_fallback_is_the_second_opinion_where_opencv_fails_the_check(k):
     dt, dyaw = _err(r.increment, inc)
     assert dt < 0.004 and dyaw < 0.05, (dt, dyaw)
     assert r.diagnostics["dz"] == 0.0 and r.diagnostics["seconds"] > 0
+    # Its covariance carries the floor: at least (0.5 cm)^2 on x and y, (0.1 deg)^2 on yaw.
+    floor = np.square(RefineParams().fallback_floor)
+    assert np.all(np.diag(r.cov) >= floor) and np.linalg.eigvalsh(r.cov).min() > 0
+    bare = RGBDRefiner(k, RefineParams(fallback_floor=(0.0, 0.0, 0.0), **strict)).refine(f0, f1, guess)
+    np.testing.assert_allclose(r.cov - bare.cov, np.diag(floor), atol=1e-15)
+    # Only the reasons it is asked for.
+    r = RGBDRefiner(k, RefineParams(fallback_reasons=("alignment failed",), **strict)).refine(f0, f1, guess)
+    assert not r.ok and r.reason == "not planar"
+    with pytest.raises(ValueError, match="params.fallback_reasons"):
+        RefineParams(fallback_reasons=("too far",))
+    with pytest.raises(ValueError, match="params.fallback_floor"):
+        RefineParams(fallback_floor=(0.01, -0.01, 0.0))
     # A pair OpenCV aligns within the limits never reaches the fallback.
     r = RGBDRefiner(k).refine(f0, f1, guess)
     assert r.ok and r.diagnostics["planar_fallback"] == 0.0 and r.diagnostics["dz"] != 0.0
