@@ -8,8 +8,10 @@ Run: python benchmarks/bench_refine.py [--pairs N] [--size WxH] [--repeats N]
 
 The pairs are rendered on the fly (val split, the camera's 341x192, noise as in the loop); the
 start guess is the true increment plus a seeded VOT-sized error (2 cm per axis, 0.3 deg), so no
-VOT is needed. OpenCV runs on one thread. Reported: medians over pairs of the per-pair median
-over `--repeats` calls, in ms, and their ratio to the baseline.
+VOT is needed. OpenCV runs on one thread. Each timed call converts both frames (the refiner's memo
+of converted frames is emptied first). `second opinion rgbd`: the planar Gauss-Newton alone, what
+a pair whose OpenCV alignment is flagged costs on top. Reported: medians over pairs of the
+per-pair median over `--repeats` calls, in ms, and their ratio to the baseline.
 """
 
 from __future__ import annotations
@@ -41,6 +43,13 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _fresh(refiner: RGBDRefiner) -> RGBDRefiner:
+    """The refiner with its memo of converted frames emptied, so that every timed call converts
+    both frames (in a stream it converts one: frame t+1 of a pair is frame t of the next)."""
+    refiner._frames.clear()
+    return refiner
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -60,8 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(0)
     w, h = args.size
     odo = refiner._odo("rgbd")  # the refiner's own OpenCV settings
+    # What the planar second opinion costs where OpenCV's result is flagged: the planar
+    # Gauss-Newton alone on every level (RefineParams.planar_fallback).
+    planar = RGBDRefiner(k, RefineParams(size=args.size, aligner="gauss-newton"))
     rows: dict[str, list[float]] = {"opencv compute (baseline)": [], "refine rgbd": [], "refine depth": [],
-                                    "refine rgb": []}
+                                    "refine rgb": [], "second opinion rgbd": []}
     # One untimed call per mode first: numba loads (or compiles, on a fresh install) its kernels.
     s0 = samples[0]
     refiner.refine(RGBDFrame(s0["rgb_t"], s0["depth_t"] / 1000.0), RGBDFrame(s0["rgb_t1"], s0["depth_t1"] / 1000.0),
@@ -86,7 +98,11 @@ def main(argv: list[str] | None = None) -> int:
                   "depth": (RGBDFrame(None, d0), RGBDFrame(None, d1)),
                   "rgb": (RGBDFrame(s["rgb_t"], None), RGBDFrame(s["rgb_t1"], None))}
         for mode, (f0, f1) in frames.items():
-            rows[f"refine {mode}"].append(median_ms(lambda: refiner.refine(f0, f1, guess), args.repeats, warmup=0))
+            rows[f"refine {mode}"].append(median_ms(lambda: _fresh(refiner).refine(f0, f1, guess), args.repeats,
+                                                    warmup=0))
+        f0, f1 = frames["rgbd"]
+        rows["second opinion rgbd"].append(median_ms(lambda: _fresh(planar).refine(f0, f1, guess), args.repeats,
+                                                     warmup=0))
     base = statistics.median(rows["opencv compute (baseline)"])
     print(f"{args.pairs} val pairs at 341x192, aligned at {w}x{h}, {args.repeats} calls each; one OpenCV thread; "
           f"medians")
