@@ -11,7 +11,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["FrameMemo", "rgb_to_tensor", "depth_to_tensor", "resize_rgb", "resize_depth"]
+__all__ = ["rgb_to_tensor", "depth_to_tensor", "resize_rgb", "resize_depth", "model_input"]
 
 
 def _as_tensor(x) -> torch.Tensor:
@@ -72,39 +72,16 @@ def resize_depth(x: torch.Tensor, height: int, width: int) -> torch.Tensor:
     return _resize(x, height, width, "nearest")
 
 
-class FrameMemo:
-    """The results of a per-frame conversion for the last `size` frames it saw.
-
-    In a stream of steps, frame t+1 of one step is frame t of the next, so a front end that
-    converts both frames of every pair (resizing, colour conversion) does half its work twice.
-    ``memo.get(key, frame, convert)`` returns ``convert(frame)``, computed once per frame: an
-    entry is reused only for an array with the same `key`, shape, dtype and bytes as the one it
-    was computed from (a copy is kept, so a frame changed in place is converted afresh). Results
-    are shared: callers must not modify them.
-    """
-
-    def __init__(self, size: int = 2) -> None:
-        if int(size) < 1:
-            raise ValueError(f"size: expected >= 1, got {size!r}")
-        self.size = int(size)
-        self.hits = 0
-        self.misses = 0
-        self._entries: list[tuple[object, np.ndarray, object]] = []
-
-    def get(self, key: object, frame: np.ndarray, convert):
-        for k, seen, result in self._entries:
-            if k != key or seen.shape != frame.shape or seen.dtype != frame.dtype:
-                continue
-            # A sparse sample first: a different frame almost always differs there already.
-            if np.array_equal(seen.reshape(-1)[::97], frame.reshape(-1)[::97]) and np.array_equal(seen, frame):
-                self.hits += 1
-                return result
-        self.misses += 1
-        result = convert(frame)
-        self._entries.append((key, np.array(frame, copy=True), result))
-        if len(self._entries) > self.size:
-            self._entries.pop(0)
-        return result
-
-    def clear(self) -> None:
-        self._entries.clear()
+def model_input(modality: str, frame, size: tuple[int, int] | None, name: str | None = None) -> torch.Tensor:
+    """One raw frame as the VOT takes it, without the batch dimension: RGB ((H, W, 3) uint8, or
+    float in [0, 1]) -> (h, w, 3) float32 in [0, 1], area-resized; depth ((H, W) uint16
+    millimetres or float metres) -> (h, w) float32 metres, nearest-resized. `size` is (h, w), or
+    None to keep the frame's own size; `name` (default `modality`) names the argument in errors."""
+    name = modality if name is None else name
+    if modality == "rgb":
+        t = rgb_to_tensor(frame, name)
+        return (t if size is None else resize_rgb(t, *size)).movedim(-3, -1)
+    if modality == "depth":
+        t = depth_to_tensor(frame, name)
+        return (t if size is None else resize_depth(t, *size))[0]
+    raise ValueError(f"modality: expected 'rgb' or 'depth', got {modality!r}")

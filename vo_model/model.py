@@ -27,7 +27,7 @@ from torch import nn
 from .align import motion_align, yaw_align
 from .config import (ALL_MODALITIES, IMAGE_MODALITIES, IMU_DIM, NOMINAL_MOTION, NOMINAL_YAW,
                      NUM_ACTIONS, WHEEL_DIM, VOConfig)
-from .imageops import depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
+from .imageops import depth_to_tensor, model_input, rgb_to_tensor
 from .normalization import RunningNorm
 from .tokenizers import ImagePairTokenizer, VectorTokenizer, sincos_pos_embed_2d
 
@@ -292,20 +292,14 @@ class VOT(nn.Module):
         when `resize`). Returns (mean (3,), cov (3, 3)) as float64 numpy arrays; the modalities
         used are those given (pairs must be complete); none given -> the action-token prediction."""
         batch: dict[str, torch.Tensor] = {"action": torch.tensor([int(action)])}
-        h, w = self.config.frame_height, self.config.frame_width
         for m, pair in (("rgb", (rgb_t, rgb_t1)), ("depth", (depth_t, depth_t1))):
             if (pair[0] is None) != (pair[1] is None):
                 raise ValueError(f"{m}: give both frames t and t1, or neither")
             if pair[0] is None or m not in self.config.modalities:
                 continue
             for key, x in zip((f"{m}_t", f"{m}_t1"), pair):
-                if m == "rgb":
-                    t = resize_rgb(rgb_to_tensor(x, key), h, w) if resize else rgb_to_tensor(x, key)
-                    batch[key] = t.movedim(-3, -1)[None]
-                else:
-                    t = depth_to_tensor(x, key)
-                    t = resize_depth(t, h, w) if resize else t
-                    batch[key] = t[0][None]
+                size = (self.config.frame_height, self.config.frame_width) if resize else None
+                batch[key] = model_input(m, x, size, key)[None]
         for m, v in (("imu", imu), ("wheel", wheel)):
             if v is not None and m in self.config.modalities:
                 batch[m] = torch.as_tensor(np.asarray(v, dtype=np.float32))[None]

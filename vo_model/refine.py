@@ -47,7 +47,7 @@ import numpy as np
 
 from fusion import se2
 from vo_model import planar_kernels
-from vo_model.imageops import FrameMemo
+from vo_model.memo import FrameMemo
 
 __all__ = [
     "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
@@ -384,8 +384,11 @@ def _half(k: PinholeIntrinsics) -> PinholeIntrinsics:
 
 
 def _gray_u8(gray: np.ndarray | None) -> np.ndarray | None:
-    """A pyramid level's float grey image as the uint8 image OpenCV's odometry takes."""
-    return None if gray is None else np.clip(np.rint(gray), 0, 255).astype(np.uint8)
+    """A pyramid level's grey image (uint8 at the working size, float below) as the uint8
+    image OpenCV's odometry takes."""
+    if gray is None or gray.dtype == np.uint8:
+        return gray
+    return np.clip(np.rint(gray), 0, 255).astype(np.uint8)
 
 
 def _resize_gray(gray: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -437,6 +440,10 @@ DEFAULT_COV_CALIBRATION: dict[str, tuple[tuple[float, float, float], tuple[float
     "rgb": ((281.8, 28.3, 22.9), (0.0, 0.0, 0.0)),
     "depth": ((35.7, 45.9, 11.2), (0.0, 0.0, 0.0)),
 }
+
+
+# Why a result fails the check (`RefineResult.reason`), in the order the check tries them.
+CHECK_REASONS = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large")
 
 
 @dataclass(frozen=True)
@@ -546,9 +553,9 @@ class RefineParams:
                 int(self.opencv_level) >= len(self.iterations):
             raise ValueError(f"params.opencv_level must be in 0..{max(0, len(self.polish_iterations) - 1)} "
                              f"(below the polish levels and the iteration levels), got {self.opencv_level!r}")
-        reasons = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large")
-        if any(r not in reasons for r in self.fallback_reasons):
-            raise ValueError(f"params.fallback_reasons must be among {', '.join(reasons)}, got {self.fallback_reasons!r}")
+        if any(r not in CHECK_REASONS for r in self.fallback_reasons):
+            raise ValueError(f"params.fallback_reasons must be among {', '.join(CHECK_REASONS)}, "
+                             f"got {self.fallback_reasons!r}")
         if len(self.fallback_floor) != 3 or not all(math.isfinite(v) and v >= 0 for v in self.fallback_floor):
             raise ValueError(f"params.fallback_floor must be 3 stds >= 0 (m, m, rad), got {self.fallback_floor!r}")
         if not (math.isfinite(self.step_tolerance) and self.step_tolerance > 0):
@@ -739,11 +746,8 @@ class RGBDRefiner:
         planar = {"dz": 0.0, "tilt": 0.0}
         inc, aligned = g, True
         if opencv:
-            if p.opencv_level:
-                lk, ld0, lg0, lg1, ld1 = pyr[p.opencv_level]
-                tcam, aligned = self._opencv(mode, _gray_u8(lg0), ld0, _gray_u8(lg1), ld1, g, lk)
-            else:
-                tcam, aligned = self._opencv(mode, gray0, d0, gray1, d1, g)
+            lk, ld0, lg0, lg1, ld1 = pyr[p.opencv_level]
+            tcam, aligned = self._opencv(mode, _gray_u8(lg0), ld0, _gray_u8(lg1), ld1, g, lk)
             if tcam is None:
                 return self._unusable(g, gcov, "alignment failed", mode, {"planar_fallback": 0.0})
             inc, planar = camera_to_se2(tcam, p.mount_height)
@@ -785,8 +789,6 @@ class RGBDRefiner:
                         ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | None, np.ndarray]:
         """(grey t, depth t, grey t+1, depth t+1) at the working size for `mode`: grey uint8 (None
         without RGB), depth float32 metres with 0 beyond max_depth (RGB only: the floor prior)."""
-        cv2, k, p = self._cv2, self.work, self.params
-        w, h = k.width, k.height
         gray0 = gray1 = None
         if mode != "depth":
             gray0, gray1 = (self._frames.get("gray", x, self._working_gray) for x in (rgb0, rgb1))
@@ -808,11 +810,10 @@ class RGBDRefiner:
         return d
 
     def _opencv(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
-                d1: np.ndarray, guess: np.ndarray, k: PinholeIntrinsics | None = None
-                ) -> tuple[np.ndarray | None, bool]:
+                d1: np.ndarray, guess: np.ndarray, k: PinholeIntrinsics) -> tuple[np.ndarray | None, bool]:
         """OpenCV's 6-DoF alignment of frame t with frame t+1 pre-warped by the guess, on images
-        of camera `k` (None: the working size; else that of level `opencv_level`); returns (camera
-        t+1 in camera t (4x4) or None, OpenCV's success flag)."""
+        of camera `k` (pyramid level `opencv_level` of the working size); returns (camera t+1 in
+        camera t (4x4) or None, OpenCV's success flag)."""
         cv2 = self._cv2
         (img0, dep0, img1, dep1, mask1), gcam = self.prewarped_frames(gray0, d0, gray1, d1, guess, k)
         src = cv2.OdometryFrame(image=img0, depth=dep0)

@@ -26,6 +26,7 @@ from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_
 from sims.localization.wheel_imu import WheelImuLocalizer
 from sims.world.types import Observation, StepResult
 from vo_model.manhattan import CompassReading, ManhattanCompass
+from vo_model.memo import FrameMemo
 
 __all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
 
@@ -55,10 +56,10 @@ class VoFrontEnd:
             model, _ = load_checkpoint(checkpoint if checkpoint is not None else default_checkpoint())
         self.model = model
         self.last_modalities: tuple[str, ...] = ()
-        from vo_model.imageops import FrameMemo
-
-        # Frame t+1 of a step is frame t of the next: each frame is resized once.
+        # Frame t+1 of a step is frame t of the next: each frame is cropped and resized once,
+        # as VOT.predict would (vo_model.imageops.model_input).
         self._frames = FrameMemo(4)
+        self._convert = {m: (lambda x, m=m: self._model_input(m, x)) for m in ("rgb", "depth")}
 
     def _present(self, a: np.ndarray, b: np.ndarray) -> bool:
         if a is None or b is None or a.size == 0 or b.size == 0:
@@ -79,6 +80,12 @@ class VoFrontEnd:
             top = (h - rows) // 2
             img = img[top:top + rows]
         return img
+
+    def _model_input(self, modality: str, frame: np.ndarray) -> Any:
+        from vo_model.imageops import model_input
+
+        cfg = self.model.config
+        return model_input(modality, self._fit(frame), (cfg.frame_height, cfg.frame_width))
 
     def present_modalities(self, step: StepResult, prev_obs: Observation) -> tuple[str, ...]:
         """The image modalities whose frames are present at both ends of the step ("rgb",
@@ -103,24 +110,12 @@ class VoFrontEnd:
         mods = [m for m in present if only is None or m in only]
         kw: dict[str, Any] = {}
         for m in mods:
-            kw[f"{m}_t"] = self._frames.get(m, prev_obs.rgb if m == "rgb" else prev_obs.depth, self._model_frame(m))
-            kw[f"{m}_t1"] = self._frames.get(m, step.obs.rgb if m == "rgb" else step.obs.depth, self._model_frame(m))
+            kw[f"{m}_t"] = self._frames.get(m, getattr(prev_obs, m), self._convert[m])
+            kw[f"{m}_t1"] = self._frames.get(m, getattr(step.obs, m), self._convert[m])
         if not mods and not action_only:
             return None
         mean, cov = self.model.predict(int(step.action), resize=False, **kw)
         return np.asarray(mean, dtype=float), 0.5 * (cov + cov.T)
-
-    def _model_frame(self, modality: str):
-        """The conversion of a raw frame of `modality` into the model's input at its frame size
-        (what `VOT.predict` does with `resize=True`): cropped to the aspect ratio, then RGB
-        (H, W, 3) float32 in [0, 1] area-resized, or depth (H, W) float32 metres nearest-resized."""
-        from vo_model.imageops import depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
-
-        cfg = self.model.config
-        h, w = cfg.frame_height, cfg.frame_width
-        if modality == "rgb":
-            return lambda x: resize_rgb(rgb_to_tensor(self._fit(x), "rgb"), h, w).movedim(-3, -1)
-        return lambda x: resize_depth(depth_to_tensor(self._fit(x), "depth"), h, w)[0]
 
 
 class VoLocalizer(IntegratingLocalizer):

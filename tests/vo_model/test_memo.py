@@ -1,11 +1,11 @@
-"""vo_model.imageops.FrameMemo: each frame converted once, a changed frame converted afresh."""
+"""vo_model.memo.FrameMemo: each frame converted once, a changed frame converted afresh."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vo_model.imageops import FrameMemo
+from vo_model.memo import FrameMemo
 
 
 def _counting():
