@@ -255,16 +255,19 @@ def _huber(r):
 @_jit
 def planar_cost(x0, inc, fx, fy, cx, cy, width, height,
                 depth1, qmin, qmax, rel_edge, sel_d, sigma_d,
-                gray1, i0, sel_i, sigma_i):
+                gray1, i0, sel_i, sigma_i, cap):
     """Huber cost at `inc` of the points and sigmas that `planar_terms` chose (sel_d / sel_i; an
     empty selection adds nothing); a point leaving frame t+1 or its depth image costs what a
-    3-sigma residual costs."""
+    3-sigma residual costs, and no residual costs more than one of `cap` sigmas (math.inf: no
+    cap; a finite cap makes the cost count the points that disagree rather than how far off
+    they are)."""
     n = x0.shape[0]
     c = math.cos(inc[2])
     s = math.sin(inc[2])
     w1 = width - 1.0
     h1 = height - 1.0
     total = 0.0
+    top = _huber(cap) if cap < 1e300 else math.inf
     for i in range(n):
         if not (sel_d[i] or sel_i[i]):
             continue
@@ -282,12 +285,12 @@ def planar_cost(x0, inc, fx, fy, cx, cy, width, height,
                 dd = _depth_at(depth1, qmin, qmax, rel_edge, u, v)
                 if dd > 0:
                     r = (dd - Z) / sigma_d
-            total += _huber(r)
+            total += min(_huber(r), top)
         if sel_i[i]:
             r = 3.0
             if ok:
                 r = (_bilinear(gray1, u, v) - i0[i]) / sigma_i
-            total += _huber(r)
+            total += min(_huber(r), top)
     return total
 
 

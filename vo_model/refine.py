@@ -349,16 +349,30 @@ class _Level:
         return {"hessian": hess, "gradient": grad, "points": int(points), "inlier_fraction": float(inlier),
                 "sigma_i": float(sig_i), "sigma_d": float(sig_d), "sel_d": sel_d, "sel_i": sel_i}
 
-    def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any]) -> float:
+    def robust_cost(self, inc: np.ndarray, terms: Mapping[str, Any], cap: float = math.inf) -> float:
         """The Huber cost at `inc` of the points and sigmas that `normal_equations` chose in
         `terms` (a point that leaves the image, or the depth image, costs what a 3-sigma residual
-        costs)."""
+        costs); with a finite `cap` (sigmas) no point costs more than a residual of that size."""
         k = self.k
         return float(planar_kernels.planar_cost(
             self.x0, np.asarray(inc, dtype=np.float64), k.fx, k.fy, k.cx, k.cy, float(k.width), float(k.height),
             self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, terms["sel_d"], max(terms["sigma_d"], 1e-12),
-            self._g1, self.i0, terms["sel_i"], max(terms["sigma_i"], 1e-12)))
+            self._g1, self.i0, terms["sel_i"], max(terms["sigma_i"], 1e-12), float(cap)))
 
+
+    def in_view(self, inc: np.ndarray) -> np.ndarray:
+        """(N,) bool: frame t's points that land inside frame t+1 (in front of the camera) if the
+        increment is `inc` (the projection of `planar_kernels`)."""
+        k, x = self.k, self.x0
+        c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
+        qx = x[:, 2] - inc[0]
+        qy = -x[:, 0] - inc[1]
+        px, pz = s * qx - c * qy, c * qx + s * qy
+        front = pz > 1e-3
+        z = np.where(front, pz, 1.0)
+        u = k.fx * px / z + k.cx
+        v = k.fy * x[:, 1] / z + k.cy
+        return front & (u >= 0) & (v >= 0) & (u <= k.width - 1) & (v <= k.height - 1)
 
 def _pyramid(k: PinholeIntrinsics, levels: int, depth0: np.ndarray, gray0: np.ndarray | None,
              gray1: np.ndarray | None, depth1: np.ndarray | None
@@ -442,6 +456,9 @@ DEFAULT_COV_CALIBRATION: dict[str, tuple[tuple[float, float, float], tuple[float
 }
 
 
+# The sideways std assumed for the restarts when the guess has no covariance (m).
+RESTART_SIDEWAYS_STD = 0.05
+
 # Why a result fails the check (`RefineResult.reason`), in the order the check tries them.
 CHECK_REASONS = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large")
 
@@ -516,6 +533,13 @@ class RefineParams:
     planar_fallback: bool = True
     fallback_reasons: tuple[str, ...] = ("not planar", "alignment failed")
     fallback_floor: tuple[float, float, float] = (0.005, 0.005, math.radians(0.1))
+    restarts: tuple[float, ...] = (-3.0, -1.5, 1.5, 3.0)
+    restart_iterations: tuple[int, ...] = (2, 2, 5)
+    restart_distance: float = 0.02
+    restart_cap: float = 3.0
+    restart_switch: float = 0.02
+    restart_switch_uncapped: float = 0.5
+    restart_tie: float = 0.01
     step_tolerance: float = 1e-4
     max_last_step: float = 0.005
     cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
@@ -558,6 +582,20 @@ class RefineParams:
                              f"got {self.fallback_reasons!r}")
         if len(self.fallback_floor) != 3 or not all(math.isfinite(v) and v >= 0 for v in self.fallback_floor):
             raise ValueError(f"params.fallback_floor must be 3 stds >= 0 (m, m, rad), got {self.fallback_floor!r}")
+        if not all(math.isfinite(float(v)) for v in self.restarts):
+            raise ValueError(f"params.restarts must be finite offsets (sideways stds), got {self.restarts!r}")
+        if not 2 <= len(self.restart_iterations) <= len(self.iterations) or \
+                any(int(v) < 1 for v in self.restart_iterations):
+            raise ValueError(f"params.restart_iterations must be 2 to {len(self.iterations)} counts >= 1 (finest "
+                             f"level first), got {self.restart_iterations!r}")
+        for name in ("restart_distance", "restart_cap"):
+            v = float(getattr(self, name))
+            if not v > 0:
+                raise ValueError(f"params.{name} must be > 0, got {v}")
+        for name in ("restart_switch", "restart_switch_uncapped", "restart_tie"):
+            v = float(getattr(self, name))
+            if not (v >= 0 and not math.isnan(v)):
+                raise ValueError(f"params.{name} must be >= 0 (math.inf: never), got {v}")
         if not (math.isfinite(self.step_tolerance) and self.step_tolerance > 0):
             raise ValueError(f"params.step_tolerance must be > 0, got {self.step_tolerance}")
         if not (math.isfinite(self.max_last_step) and self.max_last_step > 0):
@@ -718,48 +756,69 @@ class RGBDRefiner:
             return self._unusable(g, gcov, "no image pair", "", {})
         gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
         opencv = mode != "rgb" and p.aligner == "opencv"
-        result = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv)
+        result, levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv)
         if opencv and not result.ok and p.planar_fallback and result.reason in p.fallback_reasons:
             # OpenCV's 6-DoF alignment flags a few per cent of pairs (most often a result off
             # the plane of motion) whose planar alignment from the same start is fine: the
             # planar Gauss-Newton on every level, with the same checks, is the second opinion.
-            second = self._align(mode, gray0, d0, gray1, d1, g, gcov, False)
+            second, second_levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, False)
             if second.ok:
                 second.diagnostics["planar_fallback"] = 1.0
                 cov = second.cov + np.diag(np.square(np.asarray(p.fallback_floor, dtype=float)))
                 result = RefineResult(second.increment, cov, True, "", mode, second.diagnostics)
+                levels = second_levels
+        if result.ok and mode != "rgb" and p.restarts:
+            result = self._restart(mode, gray0, d0, gray1, d1, levels, result, g, gcov)
         result.diagnostics["seconds"] = time.perf_counter() - start
         result.diagnostics["cpu_seconds"] = time.process_time() - cpu_start
         return result
 
     def _align(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
-               d1: np.ndarray, g: np.ndarray, gcov: np.ndarray | None, opencv: bool) -> RefineResult:
+               d1: np.ndarray, g: np.ndarray, gcov: np.ndarray | None, opencv: bool
+               ) -> tuple[RefineResult, list[_Level]]:
         """One alignment of the working images from the guess `g`, with its covariance and its
         failure check: OpenCV's 6-DoF alignment polished by the planar Gauss-Newton on the finest
-        levels when `opencv`, else the planar Gauss-Newton on every level."""
-        p, k = self.params, self.work
+        levels when `opencv`, else the planar Gauss-Newton on every level. Also returns the
+        pyramid levels it built (finest first)."""
+        p = self.params
         gn_iters = tuple(p.polish_iterations) if opencv else tuple(p.iterations)
         n_gn = len(gn_iters)
-        use_rgb = mode != "depth"
-        pyr = _pyramid(k, max(1, n_gn), d0, gray0 if use_rgb else None, gray1 if use_rgb else None,
-                       d1 if mode != "rgb" else None)
+        pyr = self._pyramid(mode, gray0, d0, gray1, d1, max(1, n_gn))
         planar = {"dz": 0.0, "tilt": 0.0}
         inc, aligned = g, True
         if opencv:
             lk, ld0, lg0, lg1, ld1 = pyr[p.opencv_level]
             tcam, aligned = self._opencv(mode, _gray_u8(lg0), ld0, _gray_u8(lg1), ld1, g, lk)
             if tcam is None:
-                return self._unusable(g, gcov, "alignment failed", mode, {"planar_fallback": 0.0})
+                return self._unusable(g, gcov, "alignment failed", mode, {"planar_fallback": 0.0}), []
             inc, planar = camera_to_se2(tcam, p.mount_height)
-        levels = [_Level(kk, dd0, i0, i1, dd1, p.point_stride if lvl == 0 else 1, p.min_gradient[lvl],
-                         p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr)]
+        levels = self._levels(pyr)
         if n_gn > 0:
             inc, converged = self._gauss_newton(levels, inc, gn_iters)
             aligned = aligned and converged
-        stats = levels[0].normal_equations(inc, p.max_depth_diff)
+        return self._finish(mode, levels[0], inc, aligned, planar, g, gcov), levels
+
+    def _pyramid(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
+                 d1: np.ndarray, n: int) -> list[tuple[PinholeIntrinsics, np.ndarray, Any, Any, Any]]:
+        use_rgb = mode != "depth"
+        return _pyramid(self.work, n, d0, gray0 if use_rgb else None, gray1 if use_rgb else None,
+                        d1 if mode != "rgb" else None)
+
+    def _levels(self, pyr: Sequence[tuple[PinholeIntrinsics, np.ndarray, Any, Any, Any]], first: int = 0
+                ) -> list[_Level]:
+        """The Gauss-Newton levels of pyramid entries (level `first` onwards)."""
+        p = self.params
+        return [_Level(kk, dd0, i0, i1, dd1, p.point_stride if lvl == 0 else 1, p.min_gradient[lvl],
+                       p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr) if lvl >= first]
+
+    def _finish(self, mode: str, level: _Level, inc: np.ndarray, aligned: bool, planar: Mapping[str, float],
+                g: np.ndarray, gcov: np.ndarray | None) -> RefineResult:
+        """The covariance and the failure check of the increment `inc` found on the finest level."""
+        p = self.params
+        stats = level.normal_equations(inc, p.max_depth_diff)
         hess = stats["hessian"]
         if p.curvature_step is not None and stats["points"] >= 10:
-            hess = self._profile_hessian(levels[0], inc, stats)
+            hess = self._profile_hessian(level, inc, stats)
         cov = self._covariance(mode, hess, stats["points"])
         diag: dict[str, float] = {
             "points": float(stats["points"]), "inlier_fraction": float(stats["inlier_fraction"]),
@@ -782,7 +841,84 @@ class RGBDRefiner:
             reason = "not planar"
         elif diag.get("correction_chi2", 0.0) > p.max_correction_chi2:
             reason = "correction too large"
-        return RefineResult(inc, cov, not reason, reason, mode, diag)
+        return RefineResult(np.asarray(inc, dtype=float), cov, not reason, reason, mode, diag)
+
+    def _restart(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
+                 d1: np.ndarray, levels: list[_Level], result: RefineResult, g: np.ndarray,
+                 gcov: np.ndarray | None) -> RefineResult:
+        """Looks for other minima along the sideways axis: the planar Gauss-Newton starts again
+        at the guess moved sideways by each of `restarts` (in the guess's sideways stds), on the
+        coarsest level and then the finest two. End points at least `restart_distance` from the
+        result and from each other are rivals. The result and its rivals are compared by the
+        robust cost, residuals capped at `restart_cap` sigmas, of the points that all of them
+        keep in view, per point: a rival cheaper by more than `restart_switch` (and by more than
+        `restart_switch_uncapped` without the cap) that passes the failure check replaces the
+        result; rivals within `restart_tie` of the (new) result are ties, and the result becomes
+        their equally weighted mixture (mean and the covariance that covers the spread).
+
+        Striped or blank walls that fill the view leave the sideways motion ambiguous: the
+        alignment then settles in the minimum next to its start, which can be a stripe or two
+        away from the truth, with a covariance of millimetres."""
+        p = self.params
+        if len(levels) < 2:
+            return result
+        n_levels = len(p.restart_iterations)
+        coarse = levels[:n_levels]
+        if len(coarse) < n_levels:
+            pyr = self._pyramid(mode, gray0, d0, gray1, d1, n_levels)
+            coarse = coarse + self._levels(pyr, first=len(coarse))
+        sy = math.sqrt(gcov[1, 1]) if gcov is not None else RESTART_SIDEWAYS_STD
+        found = [result.increment]
+        iters = tuple(p.restart_iterations)
+
+        def distinct(inc: np.ndarray) -> bool:
+            return min(float(np.hypot(*(inc - f)[:2])) for f in found) >= p.restart_distance
+
+        for offset in p.restarts:
+            start = g.copy()
+            start[1] += offset * sy
+            inc, ok = self._gauss_newton(coarse[-1:], start, iters[-1:])
+            if not ok or not distinct(inc):
+                continue
+            inc, ok = self._gauss_newton(coarse[:-1], inc, iters[:-1])
+            if ok and distinct(inc):
+                found.append(inc)
+        diag = result.diagnostics
+        diag.update(restart_rivals=float(len(found) - 1), restart_gain=0.0, restart_switched=0.0,
+                    restart_ties=0.0)
+        if len(found) == 1:
+            return result
+        level = levels[0]
+        terms = [level.normal_equations(f, p.max_depth_diff) for f in found]
+        seen = np.logical_and.reduce([level.in_view(f) for f in found])
+        common = dict(terms[0])
+        common["sel_d"] = np.logical_or.reduce([t["sel_d"] for t in terms]) & seen
+        common["sel_i"] = np.logical_or.reduce([t["sel_i"] for t in terms]) & seen
+        n = max(1, int(np.count_nonzero(common["sel_d"] | common["sel_i"])))
+        capped = np.array([level.robust_cost(f, common, p.restart_cap) for f in found]) / n
+        plain = np.array([level.robust_cost(f, common) for f in found]) / n
+        gain = capped[1:] - capped[0]
+        best = 1 + int(np.argmin(gain))
+        diag["restart_gain"] = float(gain.min())
+        base = 0
+        if gain[best - 1] < -p.restart_switch and plain[best] - plain[0] < -p.restart_switch_uncapped:
+            rival = self._finish(mode, level, found[best], True, {"dz": 0.0, "tilt": 0.0}, g, gcov)
+            if rival.ok:
+                rival.diagnostics.update({k: v for k, v in diag.items() if k.startswith("restart_")},
+                                         restart_switched=1.0)
+                result, diag, base = rival, rival.diagnostics, best
+        ties = [j for j in range(len(found)) if abs(capped[j] - capped[base]) <= p.restart_tie]
+        diag["restart_ties"] = float(len(ties) - 1)
+        if len(ties) == 1:
+            return result
+        offsets = np.array([found[j] - found[base] for j in ties])
+        offsets[:, 2] = [se2.wrap_angle(float(a)) for a in offsets[:, 2]]
+        mean_offset = offsets.mean(axis=0)
+        spread = offsets - mean_offset
+        inc = found[base] + mean_offset
+        inc[2] = se2.wrap_angle(float(inc[2]))
+        cov = result.cov + spread.T @ spread / len(ties)
+        return RefineResult(inc, 0.5 * (cov + cov.T), True, "", mode, diag)
 
     def _working_images(self, mode: str, rgb0: np.ndarray | None, dep0: np.ndarray | None,
                         rgb1: np.ndarray | None, dep1: np.ndarray | None
