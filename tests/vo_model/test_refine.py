@@ -39,9 +39,12 @@ def _texture(a: np.ndarray, b: np.ndarray, seed: int) -> np.ndarray:
 
 
 def render(pose: tuple[float, float, float], k: PinholeIntrinsics, blank_walls: bool = False,
-           room: tuple[float, ...] = ROOM) -> tuple[np.ndarray, np.ndarray]:
+           room: tuple[float, ...] = ROOM, stripes: tuple[float, float] | None = None
+           ) -> tuple[np.ndarray, np.ndarray]:
     """(rgb uint8 (H, W, 3), z-depth float32 metres) seen from body `pose` (x, y, yaw) in the
-    box `room` (x0, x1, y0, y1, ceiling): six planes, each with its own texture, ray-cast exactly."""
+    box `room` (x0, x1, y0, y1, ceiling): six planes, each with its own texture, ray-cast exactly.
+    `stripes` (period m, share of the texture): the wall at x1 carries vertical sine stripes with
+    that much of its own texture over them."""
     x, y, yaw = pose
     v, u = np.mgrid[0:k.height, 0:k.width].astype(np.float64)
     dc = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], -1)  # camera rays, z = 1
@@ -62,6 +65,9 @@ def render(pose: tuple[float, float, float], k: PinholeIntrinsics, blank_walls: 
         tex = _texture(a, b, seed)
         if blank_walls and axis != 2:
             tex = np.full_like(tex, 0.5)
+        if stripes is not None and seed == 2:
+            period, share = stripes
+            tex = (1.0 - share) * (0.5 + 0.5 * np.sin(2 * np.pi * a / period)) + share * tex
         best = np.where(inside, s, best)
         color = np.where(inside, tex, color)
     depth = best.astype(np.float32)  # the ray has z = 1 in the camera, so s is the z-depth
@@ -324,6 +330,49 @@ def test_blank_walls_leave_sideways_motion_to_the_covariance(refiner, k):
     r = refiner.refine(wall, wall, (0.0, 0.0, 0.0))
     std = np.sqrt(np.diag(r.cov))
     assert std[1] > 10 * std[0]
+
+
+def test_restarts_find_the_stripe_the_robot_really_moved_by(k):
+    # A wall of vertical stripes (8 cm period, a faint texture over them) fills the view, 1 m
+    # ahead: from a start 6-8 cm off sideways the alignment settles a stripe off, sure of it to
+    # millimetres. The restarts find the true stripe, which explains the faint texture better,
+    # and switch to it.
+    inc = (0.25, 0.0, 0.0)
+    f0, f1 = pair((0.0, 0.0, 0.0), inc, k, room=(-2.0, 1.0, -1.6, 1.9, 2.5), stripes=(0.08, 0.3))
+    cov = np.diag([0.02 ** 2, 0.05 ** 2, 0.005 ** 2])
+    for offset in (0.06, -0.08):
+        guess = np.array([0.25, offset, 0.0])
+        r = RGBDRefiner(k, RefineParams(restarts=())).refine(f0, f1, guess, cov)
+        assert r.ok and abs(abs(r.increment[1]) - 0.08) < 0.005, r.increment
+        assert abs(r.increment[1]) > 5 * math.sqrt(r.cov[1, 1])
+        assert "restart_rivals" not in r.diagnostics
+        r = RGBDRefiner(k).refine(f0, f1, guess, cov)
+        assert r.ok and r.diagnostics["restart_switched"] == 1.0 and r.diagnostics["restart_gain"] < -0.1
+        dt, dyaw = _err(r.increment, inc)
+        assert dt < 0.003 and dyaw < 0.05, (dt, dyaw)
+        # Every rival a tie: the result is their mixture, its covariance spanning them.
+        r = RGBDRefiner(k, RefineParams(restart_tie=math.inf)).refine(f0, f1, guess, cov)
+        assert r.ok and r.diagnostics["restart_ties"] == r.diagnostics["restart_rivals"] >= 1
+        assert math.sqrt(r.cov[1, 1]) > 0.02
+
+
+def test_restarts_leave_a_textured_room_alone(k):
+    # Nothing along the sideways axis competes with the true motion in a textured room: the
+    # restarts end at it or at costlier places, and the result is the one without them.
+    inc = (0.25, -0.02, math.radians(-3.0))
+    f0, f1 = pair((0.0, 0.3, -0.5), inc, k)
+    guess = np.asarray(inc) + (0.03, 0.02, math.radians(1.0))
+    cov = np.diag([0.02 ** 2, 0.05 ** 2, 0.005 ** 2])
+    a = RGBDRefiner(k, RefineParams(restarts=())).refine(f0, f1, guess, cov)
+    b = RGBDRefiner(k).refine(f0, f1, guess, cov)
+    assert b.ok and b.diagnostics["restart_switched"] == 0.0 and b.diagnostics["restart_ties"] == 0.0
+    np.testing.assert_array_equal(a.increment, b.increment)
+    np.testing.assert_array_equal(a.cov, b.cov)
+    for bad in (dict(restarts=(1.5, math.nan)), dict(restart_iterations=(5,)),
+                dict(restart_iterations=(2, 2, 2, 5)), dict(restart_cap=0.0), dict(restart_tie=-0.1),
+                dict(restart_switch=math.nan)):
+        with pytest.raises(ValueError, match="params.restart"):
+            RefineParams(**bad)
 
 
 def test_bad_inputs_name_the_argument(refiner, k):
