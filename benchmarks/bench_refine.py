@@ -10,7 +10,9 @@ The pairs are rendered on the fly (val split, the camera's 341x192, noise as in 
 start guess is the true increment plus a seeded VOT-sized error (2 cm per axis, 0.3 deg), so no
 VOT is needed. OpenCV runs on one thread. Each timed call converts both frames (the refiner's memo
 of converted frames is emptied first). `second opinion rgbd`: the planar Gauss-Newton alone, what
-a pair whose OpenCV alignment is flagged costs on top. Reported: medians over pairs of the
+a pair whose OpenCV alignment is flagged costs on top. `refine rgbd, no restarts`: the RGB-D
+refinement without its sideways restarts (`RefineParams(restarts=())`), so that their cost is
+the difference to `refine rgbd`. Reported: medians over pairs of the
 per-pair median over `--repeats` calls, in ms, and their ratio to the baseline.
 """
 
@@ -71,9 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     odo = refiner._odo("rgbd")  # the refiner's own OpenCV settings
     # What the planar second opinion costs where OpenCV's result is flagged: the planar
     # Gauss-Newton alone on every level (RefineParams.planar_fallback).
-    planar = RGBDRefiner(k, RefineParams(size=args.size, aligner="gauss-newton"))
+    planar = RGBDRefiner(k, RefineParams(size=args.size, aligner="gauss-newton", restarts=()))
+    no_restarts = RGBDRefiner(k, RefineParams(size=args.size, restarts=()))
     rows: dict[str, list[float]] = {"opencv compute (baseline)": [], "refine rgbd": [], "refine depth": [],
-                                    "refine rgb": [], "second opinion rgbd": []}
+                                    "refine rgb": [], "refine rgbd, no restarts": [], "second opinion rgbd": []}
     # One untimed call per mode first: numba loads (or compiles, on a fresh install) its kernels.
     s0 = samples[0]
     refiner.refine(RGBDFrame(s0["rgb_t"], s0["depth_t"] / 1000.0), RGBDFrame(s0["rgb_t1"], s0["depth_t1"] / 1000.0),
@@ -101,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
             rows[f"refine {mode}"].append(median_ms(lambda: _fresh(refiner).refine(f0, f1, guess), args.repeats,
                                                     warmup=0))
         f0, f1 = frames["rgbd"]
+        rows["refine rgbd, no restarts"].append(median_ms(lambda: _fresh(no_restarts).refine(f0, f1, guess),
+                                                          args.repeats, warmup=0))
         rows["second opinion rgbd"].append(median_ms(lambda: _fresh(planar).refine(f0, f1, guess), args.repeats,
                                                      warmup=0))
     base = statistics.median(rows["opencv compute (baseline)"])

@@ -492,6 +492,17 @@ class RefineParams:
     covariance alone covered 81 % of their errors within 2 sigma). The other reasons are left
     alone: where OpenCV's correction was implausibly large or its depths disagreed, the planar
     result that passes is as often a few centimetres off.
+    `restarts`: where the result passes its check (RGB-D or depth only), the planar Gauss-Newton
+    starts again from the guess moved sideways by each of these many stds of the guess's dy
+    (`RESTART_SIDEWAYS_STD` m without a guess covariance), with `restart_iterations` per level
+    (finest first; the coarsest only brings the start near a minimum); end points at least
+    `restart_distance` m from the result and from each other are rivals, compared with the result
+    by the robust cost per point over the points all of them keep in view, each residual capped at
+    `restart_cap` sigmas. A rival cheaper by more than `restart_switch` capped and by more than
+    `restart_switch_uncapped` uncapped replaces the result if it passes the check; rivals within
+    `restart_tie` (capped) of the result make it their mixture, each weighted by its likelihood
+    under the guess and its covariance (equally without one). Empty: no
+    restarts. The thresholds were decided on train pairs (2000 of collection seed 1, 600 of seed 0).
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
     points at the finest level of the Gauss-Newton and the covariance.
@@ -619,7 +630,11 @@ class RefineResult:
     'low inlier fraction', 'not planar' or 'correction too large'.
     mode: 'rgbd', 'rgb', 'depth', or '' when nothing could be aligned.
     diagnostics: numbers behind the check (points, inlier_fraction, dz, tilt_deg, correction_chi2,
-    photometric / depth residual sigmas, seconds).
+    photometric / depth residual sigmas, seconds; planar_fallback 1 where the planar second
+    opinion gave the result; with restarts: restart_rivals (how many distinct minima the restarts
+    found), restart_gain (the best rival's capped cost per point minus the result's; negative:
+    cheaper), restart_switched (1 where a rival replaced the result), restart_ties (rivals mixed
+    into the result)).
     """
 
     increment: np.ndarray
@@ -854,7 +869,7 @@ class RGBDRefiner:
         keep in view, per point: a rival cheaper by more than `restart_switch` (and by more than
         `restart_switch_uncapped` without the cap) that passes the failure check replaces the
         result; rivals within `restart_tie` of the (new) result are ties, and the result becomes
-        their equally weighted mixture (mean and the covariance that covers the spread).
+        their mixture (mean and the covariance that covers the spread), weighted by the guess.
 
         Striped or blank walls that fill the view leave the sideways motion ambiguous: the
         alignment then settles in the minimum next to its start, which can be a stripe or two
@@ -913,11 +928,19 @@ class RGBDRefiner:
             return result
         offsets = np.array([found[j] - found[base] for j in ties])
         offsets[:, 2] = [se2.wrap_angle(float(a)) for a in offsets[:, 2]]
-        mean_offset = offsets.mean(axis=0)
+        # The images cannot tell the ties apart; the guess can, a little: each is weighted by its
+        # likelihood under the guess (equally without a guess covariance).
+        weights = np.ones(len(ties))
+        if gcov is not None:
+            spread_cov = gcov + result.cov
+            chi2 = np.array([d @ np.linalg.solve(spread_cov, d) for d in (found[base] + offsets - g)])
+            weights = np.exp(-0.5 * (chi2 - chi2.min()))
+        weights = weights / weights.sum()
+        mean_offset = weights @ offsets
         spread = offsets - mean_offset
         inc = found[base] + mean_offset
         inc[2] = se2.wrap_angle(float(inc[2]))
-        cov = result.cov + spread.T @ spread / len(ties)
+        cov = result.cov + (spread * weights[:, None]).T @ spread
         return RefineResult(inc, 0.5 * (cov + cov.T), True, "", mode, diag)
 
     def _working_images(self, mode: str, rgb0: np.ndarray | None, dep0: np.ndarray | None,
