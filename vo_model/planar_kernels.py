@@ -25,7 +25,7 @@ try:
 except ImportError:  # pragma: no cover - exercised only on installs without the extra
     njit = None
 
-__all__ = ["available", "require_numba", "planar_terms", "planar_cost"]
+__all__ = ["available", "require_numba", "planar_terms", "planar_cost", "in_view"]
 
 HUBER_K = 1.345
 
@@ -267,7 +267,7 @@ def planar_cost(x0, inc, fx, fy, cx, cy, width, height,
     w1 = width - 1.0
     h1 = height - 1.0
     total = 0.0
-    top = _huber(cap) if cap < 1e300 else math.inf
+    top = _huber(cap)  # inf for an infinite cap
     for i in range(n):
         if not (sel_d[i] or sel_i[i]):
             continue
@@ -292,6 +292,23 @@ def planar_cost(x0, inc, fx, fy, cx, cy, width, height,
                 r = (_bilinear(gray1, u, v) - i0[i]) / sigma_i
             total += min(_huber(r), top)
     return total
+
+
+@_jit
+def in_view(x0, inc, fx, fy, cx, cy, width, height):
+    """(N,) bool: frame t's points that land inside frame t+1, in front of the camera, if the
+    increment is `inc` (the projection and bounds of `planar_cost`)."""
+    n = x0.shape[0]
+    c = math.cos(inc[2])
+    s = math.sin(inc[2])
+    out = np.zeros(n, np.bool_)
+    for i in range(n):
+        X, Y, Z = _move(x0[i, 0], x0[i, 1], x0[i, 2], inc, c, s)
+        if Z > 1e-3:
+            u = fx * X / Z + cx
+            v = fy * Y / Z + cy
+            out[i] = u >= 0.0 and v >= 0.0 and u <= width - 1.0 and v <= height - 1.0
+    return out
 
 
 @_jit

@@ -359,20 +359,13 @@ class _Level:
             self._d1, self._qmin, self._qmax, _DEPTH_REL_EDGE, terms["sel_d"], max(terms["sigma_d"], 1e-12),
             self._g1, self.i0, terms["sel_i"], max(terms["sigma_i"], 1e-12), float(cap)))
 
-
     def in_view(self, inc: np.ndarray) -> np.ndarray:
         """(N,) bool: frame t's points that land inside frame t+1 (in front of the camera) if the
-        increment is `inc` (the projection of `planar_kernels`)."""
-        k, x = self.k, self.x0
-        c, s = math.cos(float(inc[2])), math.sin(float(inc[2]))
-        qx = x[:, 2] - inc[0]
-        qy = -x[:, 0] - inc[1]
-        px, pz = s * qx - c * qy, c * qx + s * qy
-        front = pz > 1e-3
-        z = np.where(front, pz, 1.0)
-        u = k.fx * px / z + k.cx
-        v = k.fy * x[:, 1] / z + k.cy
-        return front & (u >= 0) & (v >= 0) & (u <= k.width - 1) & (v <= k.height - 1)
+        increment is `inc`."""
+        k = self.k
+        return planar_kernels.in_view(self.x0, np.asarray(inc, dtype=np.float64), k.fx, k.fy, k.cx, k.cy,
+                                      float(k.width), float(k.height))
+
 
 def _pyramid(k: PinholeIntrinsics, levels: int, depth0: np.ndarray, gray0: np.ndarray | None,
              gray1: np.ndarray | None, depth1: np.ndarray | None
