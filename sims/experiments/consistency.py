@@ -142,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_backend_arg(ap)
     ap.add_argument("--no-refine", action="store_true", help="fused: without the geometric refinement")
     ap.add_argument("--accel", action="store_true", help="also fuse the accelerometer")
+    ap.add_argument("--refine-background", action="store_true",
+                    help="fused: the refinement in a child process, each step's alignment fused one step late")
     ap.add_argument("--refine-floors", nargs="?", const="global", default="none",
                     choices=["none", "global", "depth_fit"],
                     help="fused: the refinement's covariance with the loop's floors: global "
@@ -187,8 +189,11 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.refine_floors != "none" and (mode is not LocalizationMode.FUSED or args.no_refine):
         ap.error("--refine-floors needs --mode fused with the refinement")
+    if args.refine_background and (mode is not LocalizationMode.FUSED or args.no_refine):
+        ap.error("--refine-background needs --mode fused with the refinement")
     spec = LocalizerSpec(mode, args.backend, args.checkpoint, refine=not args.no_refine,
-                         accel=args.accel, refine_floors=args.refine_floors)
+                         accel=args.accel, refine_floors=args.refine_floors,
+                         refine_background=args.refine_background)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     tasks = [EpisodeTask(ep, spec, sim_config=SimConfig(), max_steps=args.max_steps) for ep in episodes]
     results = run_tasks(tasks, args)  # in episode order, so the figures do not depend on timing

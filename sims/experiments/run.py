@@ -79,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "less; where the alignment fails its check the VOT runs again on both "
                          "modalities); as accurate in the loop but its covariance less honest, so "
                          "off by default")
+    ap.add_argument("--refine-background", action="store_true",
+                    help="fused: run each step's alignment in a child process while the robot acts and fuse "
+                         "it at the next step, one step late (the estimator replays it in order): the "
+                         "step costs about the plain VOT's, on two cores; in between, the newest step "
+                         "rests on the wheels and the IMU")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
@@ -126,6 +131,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
+    if args.refine_background and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-background needs fused among --localization, with the refinement (no --no-refine)")
     if args.compass == CompassUse.ALWAYS.value and LocalizationMode.FUSED not in modes:
         ap.error("--compass always needs fused among --localization")
     if any(m in VO_MODES for m in modes):
@@ -207,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
                                            refine_floors=floors(mode),
                                            refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED,
                                            refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED,
+                                           refine_background=args.refine_background and mode is LocalizationMode.FUSED,
                                            compass=args.compass if mode is LocalizationMode.FUSED else CompassUse.OFF),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]

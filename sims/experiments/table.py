@@ -52,7 +52,9 @@ class ExperimentRow:
     DEPTH_FIT, "+floors" for GLOBAL; NONE, the pair-level calibration, by default); `rgb_only`:
     the refinement also aligns pairs without depth ("+rgbalign"; by default the RGB-only VOT is
     fused as it is); `compass`: FUSED also fuses the Manhattan-world compass's heading of each
-    RGB frame ("+compass", `vo_model.manhattan`)."""
+    RGB frame ("+compass", `vo_model.manhattan`); `background`: the refinement runs in a child
+    process while the robot acts, each step's alignment fused one step late ("+bg",
+    `sims.localization.background`)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
@@ -62,12 +64,14 @@ class ExperimentRow:
     floors: RefineFloors = RefineFloors.NONE
     rgb_only: bool = False
     compass: bool = False
+    background: bool = False
 
     @property
     def name(self) -> str:
         suffix = {RefineFloors.NONE: "", RefineFloors.GLOBAL: "+floors", RefineFloors.DEPTH_FIT: "+depthfit"}
         parts = [self.mode.value + ("+refine" if self.refine else "") + ("+rgbalign" if self.rgb_only else "")
-                 + ("+accel" if self.accel else "") + suffix[self.floors] + ("+compass" if self.compass else "")]
+                 + ("+accel" if self.accel else "") + suffix[self.floors] + ("+compass" if self.compass else "")
+                 + ("+bg" if self.background else "")]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -94,8 +98,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     wheel_imu, fused and fused+refine with the accelerometer (wheel_imu+accel is also fused+accel
     with all vision dropped), fused+refine+accel with RGB or depth dropped, and with depth dropped
     also aligning the RGB-only pairs (`rgb_only`); then fused+refine with the depth-fit
-    floors, without and with the accelerometer; last fused+refine+accel with the compass, with
-    nothing or depth dropped. The fused+refine rows without the accelerometer
+    floors, without and with the accelerometer; then fused+refine+accel with the compass, with
+    nothing or depth dropped; last fused+refine+accel with the refinement in the background, with
+    nothing or RGB dropped. The fused+refine rows without the accelerometer
     align RGB-only pairs freely (with depth dropped the default would make them fused's rows).
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
@@ -132,6 +137,10 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         # the rows above keep it off). RGB dropped, it reads nothing: that row would be one above.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, compass=True)
                     for drop in (frozenset(), frozenset({Modality.DEPTH})))
+        # The refinement in the background (fused one step late). Depth dropped, nothing is
+        # aligned, so that row would be the one without it.
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, background=True)
+                    for drop in VISION_DROPS[:2])
     return rows
 
 
@@ -397,7 +406,8 @@ def main(argv: list[str] | None = None) -> int:
             if (row.name, ep.episode_id) not in done and not args.no_run:
                 spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
                                      refine=row.refine, accel=row.accel, refine_floors=row.floors,
-                                     refine_rgb_only=row.rgb_only, compass=row.compass)
+                                     refine_rgb_only=row.rgb_only, compass=row.compass,
+                                     refine_background=row.background)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:

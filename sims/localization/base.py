@@ -83,6 +83,10 @@ class Localizer(abc.ABC):
         (`fusion.Estimator.health`); None for the others."""
         return None
 
+    def flush(self) -> None:
+        """Fuse what is still in flight at the end of an episode (a background refinement's last
+        alignment); a no-op for localizers that fuse each step as it comes."""
+
     def vo_prediction(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The VO increment (dx, dy, dyaw) and its 3x3 covariance of the last update, as the VO
         front end gave them (before any inflation), or None when the last update used no VO."""

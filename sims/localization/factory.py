@@ -50,7 +50,9 @@ class LocalizerSpec:
     Manhattan-world compass's heading of an RGB frame (`compass`, a
     `sims.localization.compass.CompassUse` or a bool: NO_DEPTH, the default, on the steps without
     depth, and only with the refinement, so that the paper's rows have none; ALWAYS or True on
-    every step with RGB; OFF or False never; `vo_model.manhattan`)."""
+    every step with RGB; OFF or False never; `vo_model.manhattan`), and whether the refinement
+    runs in the background (`refine_background`: in a child process while the robot acts, each
+    step's alignment fused at the next update, one step late; `sims.localization.background`)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -62,6 +64,7 @@ class LocalizerSpec:
     refine_rgb_only: bool = False
     refine_depth_start: bool = False
     compass: CompassUse | bool = CompassUse.NO_DEPTH
+    refine_background: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -70,7 +73,7 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start", "refine_background"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -81,6 +84,8 @@ class LocalizerSpec:
         if not isinstance(self.compass, (bool, str)):
             raise TypeError(f"compass must be a CompassUse or a bool, got {self.compass!r}")
         object.__setattr__(self, "compass", CompassUse.of(self.compass))
+        if self.refine_background and not self.refines:
+            raise ValueError("refine_background needs the refinement (mode fused with refine=True)")
         if self.compass is CompassUse.ALWAYS and self.mode is not LocalizationMode.FUSED:
             raise ValueError(f"compass applies to fused only, not {self.mode.value}")
 
@@ -116,11 +121,12 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
-                   refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
+                   refiner: Any | None = None, accel: bool = False, depth_start: bool = False,
                    compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
-    None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (None: no refinement), `accel`
+    None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (a `StepRefiner` or a
+    `sims.localization.background.BackgroundRefiner`; None: no refinement), `accel`
     (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
     FUSED with a refiner, `compass` (a `vo_model.manhattan.ManhattanCompass`; None: no compass)
     and `compass_use` (on which steps it is read) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
@@ -146,9 +152,16 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                               env.config, spec.backend,
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
-                          refiner=StepRefiner(env.camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
-                          if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
+                          refiner=_refiner(spec, env.camera) if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
                           compass=_compass(env.camera) if spec.uses_compass else None, compass_use=spec.compass)
+
+
+def _refiner(spec: LocalizerSpec, camera: Any) -> Any:
+    if spec.refine_background:
+        from sims.localization.background import cached_background_refiner
+
+        return cached_background_refiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
+    return StepRefiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
 
 
 def _compass(camera: Any) -> Any:

@@ -18,7 +18,7 @@ import numpy as np
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
 __all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
-           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "step_floors"]
+           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refines_pair", "step_floors"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
@@ -116,6 +116,16 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     return RefineParams(size=size, cov_calibration=calibration, **extra)
 
 
+def refines_pair(modalities: tuple[str, ...], rgb_only: bool = False) -> bool:
+    """Whether a frame pair with these image `modalities` is aligned: with depth (RGB-D or
+    depth alone) always, with RGB alone only when `rgb_only`. Without depth the alignment
+    rests on the floor-plane prior and barely improves on the RGB-only VOT (FORWARD MAE 3.8 /
+    5.5 cm against 4.0 / 5.5 on the 600 val pairs) while its yaw (0.8 deg) is worse than the
+    gyro's start (0.1 deg); in the loop it cost: 100 val episodes with depth dropped, S 0.82
+    without it, 0.79 with it; 40 train episodes (seed 1) 0.85 against 0.70 (README)."""
+    return "depth" in modalities or (rgb_only and "rgb" in modalities)
+
+
 def integrated_gyro_yaw(step: StepResult, bias: float = 0.0) -> float | None:
     """The yaw change (rad) over the step from its rate-gyro samples (trapezoid over their stamps)
     minus `bias` (rad/s) times the step's duration; None without at least two finite samples."""
@@ -168,24 +178,25 @@ class StepRefiner:
         self.accepted = 0
 
     def applies(self, modalities: tuple[str, ...]) -> bool:
-        """Whether a frame pair with these image `modalities` is aligned: with depth (RGB-D or
-        depth alone) always, with RGB alone only when `rgb_only`. Without depth the alignment
-        rests on the floor-plane prior and barely improves on the RGB-only VOT (FORWARD MAE 3.8 /
-        5.5 cm against 4.0 / 5.5 on the 600 val pairs) while its yaw (0.8 deg) is worse than the
-        gyro's start (0.1 deg); in the loop it cost: 100 val episodes with depth dropped, S 0.82
-        without it, 0.79 with it; 40 train episodes (seed 1) 0.85 against 0.70 (README)."""
-        return "depth" in modalities or (self.rgb_only and "rgb" in modalities)
+        """Whether a frame pair with these image `modalities` is aligned (`refines_pair`)."""
+        return refines_pair(modalities, self.rgb_only)
 
     def refine(self, step: StepResult, prev_obs: Observation, modalities: tuple[str, ...],
                vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> RefinedStep:
         """Align frame t (`prev_obs`) to frame t+1 (`step.obs`) using the image `modalities` the
         VOT saw, from the VOT's translation and `gyro_yaw` (rad; None: the VOT's yaw). Aligns
         whatever pair it is given; `FusedLocalizer` asks `applies` first."""
+        return self.refine_frames(prev_obs, step.obs, modalities, vo_mean, vo_cov, gyro_yaw)
+
+    def refine_frames(self, frame_t: Any, frame_t1: Any, modalities: tuple[str, ...],
+                      vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> RefinedStep:
+        """`refine` on two frames with `.rgb` and `.depth` (an `Observation`, a
+        `vo_model.refine.RGBDFrame`), of which the `modalities` are used."""
         from vo_model.refine import RGBDFrame, start_guess
 
         guess, guess_cov = start_guess(np.asarray(vo_mean, float), np.asarray(vo_cov, float), gyro_yaw)
         frames = [RGBDFrame(rgb=o.rgb if "rgb" in modalities else None,
-                            depth=o.depth if "depth" in modalities else None) for o in (prev_obs, step.obs)]
+                            depth=o.depth if "depth" in modalities else None) for o in (frame_t, frame_t1)]
         self.attempts += 1
         r = self._refiner.refine(frames[0], frames[1], guess, guess_cov)
         ok = bool(r.ok) and bool(np.all(np.isfinite(r.increment))) and bool(np.all(np.isfinite(r.cov)))

@@ -147,7 +147,10 @@ class FusedLocalizer(WheelImuLocalizer):
     start of a dense RGB-D alignment of the same frame pair (from the VOT's translation and the
     bias-corrected gyro yaw) whenever the refiner `applies` to the pair's modalities (by default
     pairs with depth); the aligned increment and its covariance are fused in its place when the
-    alignment's own failure check passes, the VOT's otherwise."""
+    alignment's own failure check passes, the VOT's otherwise. With a
+    `sims.localization.background.BackgroundRefiner` the alignment of each step runs in a child
+    process while the robot acts, and its result is fused at the next update with the stamps of
+    its own step (the estimator replays it in order); `flush` fuses the last one."""
 
     name = "fused"
 
@@ -184,6 +187,8 @@ class FusedLocalizer(WheelImuLocalizer):
         self.depth_start = depth_start
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
+        self.last_refined_lag = 0  # steps back the step of last_refined lies (background: 1)
+        self._pending: tuple | None = None
         self._refine_counts = [0, 0]
         self.compass = compass
         self.compass_use = CompassUse.of(compass_use)
@@ -193,7 +198,10 @@ class FusedLocalizer(WheelImuLocalizer):
     def reset(self, goal_xy, start_pose=(0.0, 0.0, 0.0), t: float = 0.0) -> None:
         super().reset(goal_xy, start_pose, t)
         self._last = None
-        self.last_refined = None
+        if self._pending is not None:
+            self.refiner.discard()
+            self._pending = None
+        self.last_refined, self.last_refined_lag = None, 0
         self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
         self._heading.reset()
         self.last_compass = None
@@ -214,14 +222,47 @@ class FusedLocalizer(WheelImuLocalizer):
                 ) -> tuple[np.ndarray, np.ndarray] | None:
         """The aligned increment and covariance of this step, or None when the alignment is not
         possible or its failure check fires."""
-        self.last_refined = None
         if self.refiner is None or not self.refiner.applies(self.front_end.last_modalities):
             return None
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
         r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw)
-        self.last_refined = r
+        return self._took(r, lag=0)
+
+    def _took(self, r: RefinedStep, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
+        self.last_refined, self.last_refined_lag = r, lag
         self._refine_counts[0 if r.ok else 1] += 1
         return (r.increment, r.cov) if r.ok else None
+
+    @property
+    def background(self) -> bool:
+        """Whether the refinement runs in the background (a `BackgroundRefiner`): each step's
+        alignment is fused at the next update, one step late."""
+        return bool(getattr(self.refiner, "background", False))
+
+    def _submit(self, step: StepResult, prev_obs: Observation, vo: tuple[np.ndarray, np.ndarray],
+                depth_only: bool) -> None:
+        mods = self.front_end.last_modalities
+        gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
+        self.refiner.submit(step, prev_obs, mods, vo[0], vo[1], gyro_yaw)
+        self._pending = (step, prev_obs, vo, depth_only, mods)
+
+    def _fuse_pending(self) -> None:
+        """The background alignment of the step before, fused with that step's stamps (a late
+        measurement: the estimator replays from there)."""
+        if self._pending is None:
+            return
+        step, prev_obs, vo, depth_only, mods = self._pending
+        self._pending = None
+        refined = self._took(self.refiner.result(), lag=1)
+        self._fuse_vo(step, prev_obs, vo, depth_only, refined, mods)
+
+    def flush(self) -> None:
+        """Fuse the background alignment still in flight, if any (at the end of an episode: the
+        last step's alignment would otherwise wait for an update that never comes)."""
+        self.last_refined, self.last_refined_lag = None, 0
+        if self._pending is not None:
+            with self._est.batch():
+                self._fuse_pending()
 
     def update(self, step: StepResult, prev_obs: Observation) -> None:
         with self._est.batch():  # the step's readings processed once
@@ -259,21 +300,31 @@ class FusedLocalizer(WheelImuLocalizer):
         return fe.predict(step, prev_obs, action_only=False), False
 
     def _update(self, step: StepResult, prev_obs: Observation) -> None:
+        self.last_refined, self.last_refined_lag = None, 0
         self._add_imu(step)
+        self._fuse_pending()
         vo, depth_only = self._vo(step, prev_obs)
         self._last = vo
         if vo is not None and step.t1 > step.t0 and all(math.isfinite(v) for v in vo[0]):
-            refined = self._refine(step, prev_obs, vo)
-            if refined is not None:
-                self._est.add_odometry(float(step.t0), float(step.t1), refined[0], refined[1], source="vo")
+            if self.background and self.refiner.applies(self.front_end.last_modalities):
+                self._submit(step, prev_obs, vo, depth_only)
             else:
-                if depth_only:
-                    # The alignment was started from the depth-only VOT and failed its check:
-                    # what is fused instead is the VOT on every modality, as without depth_start.
-                    vo = self.front_end.predict(step, prev_obs, action_only=False,
-                                                present=self.front_end.last_modalities)
-                    self._last = vo
-                cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
-                self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
+                self._fuse_vo(step, prev_obs, vo, depth_only, self._refine(step, prev_obs, vo),
+                              self.front_end.last_modalities)
         self._add_wheel(step)
         self._add_stationary(step)
+
+    def _fuse_vo(self, step: StepResult, prev_obs: Observation, vo: tuple[np.ndarray, np.ndarray],
+                 depth_only: bool, refined: tuple[np.ndarray, np.ndarray] | None, mods: tuple[str, ...]) -> None:
+        """The step's aligned increment, or where there is none the VOT's (inflated)."""
+        if refined is not None:
+            self._est.add_odometry(float(step.t0), float(step.t1), refined[0], refined[1], source="vo")
+            return
+        if depth_only:
+            # The alignment was started from the depth-only VOT and failed its check: what is
+            # fused instead is the VOT on every modality, as without depth_start.
+            vo = self.front_end.predict(step, prev_obs, action_only=False, present=mods)
+            if not self.background:
+                self._last = vo
+        cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
+        self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")

@@ -18,7 +18,7 @@ ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 def test_default_rows_cover_the_table():
     names = [r.name for r in default_rows()]
     assert names[:3] == ["oracle", "blind", "wheel_imu"]
-    assert len(names) == 38 and len(set(names)) == 38
+    assert len(names) == 40 and len(set(names)) == 40
     assert "vo (noinv) - depth" in names and "fused (inv)" in names and "fused+refine (noinv) - rgb" in names
     # The paper's claims: the action token alone, then vo and fused per ablation model.
     assert names[21:28] == ["vo (inv) - depth+rgb", "vo (noact)", "fused (noact)", "vo (depth)",
@@ -33,12 +33,15 @@ def test_default_rows_cover_the_table():
     # The refinement with the depth-fit floors (RefineFloors.DEPTH_FIT), without and with the accelerometer.
     assert names[34:36] == ["fused+refine+depthfit (inv)", "fused+refine+accel+depthfit (inv)"]
     # The default system with the Manhattan-world compass, with nothing or depth dropped.
-    assert names[36:] == ["fused+refine+accel+compass (inv)", "fused+refine+accel+compass (inv) - depth"]
+    assert names[36:38] == ["fused+refine+accel+compass (inv)", "fused+refine+accel+compass (inv) - depth"]
+    # The refinement in the background, with nothing or RGB dropped (depth dropped it aligns nothing).
+    assert names[38:] == ["fused+refine+accel+bg (inv)", "fused+refine+accel+bg (inv) - rgb"]
+    assert [r.background for r in default_rows()].count(True) == 2
     assert [r.floors.value for r in default_rows()].count("depth_fit") == 2
-    assert [r.accel for r in default_rows()].count(True) == 9
+    assert [r.accel for r in default_rows()].count(True) == 11
     assert [r.compass for r in default_rows()].count(True) == 2
     assert [r.rgb_only for r in default_rows()].count(True) == 3
-    assert [r.name for r in default_rows(("inv",))][-11] == "vo (inv) - depth+rgb"
+    assert [r.name for r in default_rows(("inv",))][-13] == "vo (inv) - depth+rgb"
     assert [r.name for r in default_rows(("noinv", "rgb"))][-3:] == ["vo (rgb)", "fused (rgb)",
                                                                      "wheel_imu+accel"]
     assert [r.refine for r in default_rows(("inv",)) if r.name.startswith("fused") and not r.accel] == [False] * 3 + [True] * 4
