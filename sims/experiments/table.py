@@ -264,7 +264,9 @@ def format_markdown(summaries: list[dict], settings: dict) -> str:
              + (" `+compass`: the Manhattan-world compass's heading of every RGB frame fused too "
                 "(`vo_model.manhattan`; fused reads it by default on the steps without depth, so with depth "
                 "dropped the `+compass` row is what `sims/run.py` runs)."
-                if any("+compass" in s["row"] for s in summaries) else ""), "",
+                if any("+compass" in s["row"] for s in summaries) else "")
+             + (" `+bg`: the alignment in a child process while the robot acts, each step's result "
+                "fused at the next step (one step late)." if any("+bg" in s["row"] for s in summaries) else ""), "",
              head, "|---|---:|" + "---:|" * len(COLUMNS)]
     for s in summaries:
         cells = " | ".join(f"{s[k]:.3f}" if k in ("success", "spl", "soft_spl") else f"{s[k]:.2f}" for k, _ in COLUMNS)

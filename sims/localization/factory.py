@@ -52,7 +52,11 @@ class LocalizerSpec:
     depth, and only with the refinement, so that the paper's rows have none; ALWAYS or True on
     every step with RGB; OFF or False never; `vo_model.manhattan`), and whether the refinement
     runs in the background (`refine_background`: in a child process while the robot acts, each
-    step's alignment fused at the next update, one step late; `sims.localization.background`)."""
+    step's alignment fused at the next update, one step late; `sims.localization.background`;
+    the newest step then rests on the wheels and the IMU, so their model includes the translation
+    of a turn in place, `estimator_config_for(turn_slip=True)`: without it the wheels claim that
+    translation to a millimetre, and the estimate the policy acts on was overconfident, 30 val
+    episodes: averaged NEES in its band on 75 % of steps against 94 % with it)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -149,7 +153,7 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
     pose, the fusing modes get an estimator configured for its sensors."""
     return make_localizer(spec.mode, true_pose=lambda: env.true_pose,
                           estimator_config=estimator_config_for(
-                              env.config, spec.backend,
+                              env.config, spec.backend, turn_slip=spec.refine_background,
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=_refiner(spec, env.camera) if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
