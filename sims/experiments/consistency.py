@@ -201,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     success = [r.metrics.success for r in results]
     report = consistency(runs)
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
-            + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors])
+            + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors]
+            + ("+bg" if spec.refine_background else ""))
     report = {"localization": name, "backend": args.backend, "split": args.split, "seed": args.seed,
               "success": float(np.mean(success)), **report}
     out = Path(args.out)
