@@ -79,11 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "less; where the alignment fails its check the VOT runs again on both "
                          "modalities); as accurate in the loop but its covariance less honest, so "
                          "off by default")
-    ap.add_argument("--refine-background", action="store_true",
-                    help="fused: run each step's alignment in a child process while the robot acts and fuse "
-                         "it at the next step, one step late (the estimator replays it in order): the "
-                         "step costs about the plain VOT's, on two cores; in between, the newest step "
-                         "rests on the wheels and the IMU")
+    ap.add_argument("--refine-inline", action="store_true",
+                    help="fused: align each step before the policy acts (the experiment table's "
+                         "fused+refine rows). By default the alignment runs in a child process while the "
+                         "robot plans, moves and renders, and is fused at the next step with its own "
+                         "stamps (one step late; the estimator replays it in order): the step then costs "
+                         "about the plain VOT's on two cores (bench_episode 1.44x the oracle episode "
+                         "against 2.15x), with the same navigation on 100 val episodes")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
@@ -131,8 +133,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
-    if args.refine_background and (args.no_refine or LocalizationMode.FUSED not in modes):
-        ap.error("--refine-background needs fused among --localization, with the refinement (no --no-refine)")
+    if args.refine_inline and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-inline needs fused among --localization, with the refinement (no --no-refine)")
     if args.compass == CompassUse.ALWAYS.value and LocalizationMode.FUSED not in modes:
         ap.error("--compass always needs fused among --localization")
     if any(m in VO_MODES for m in modes):
@@ -214,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
                                            refine_floors=floors(mode),
                                            refine_rgb_only=args.refine_rgb_only and mode is LocalizationMode.FUSED,
                                            refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED,
-                                           refine_background=args.refine_background and mode is LocalizationMode.FUSED,
+                                           refine_background=(not args.refine_inline and not args.no_refine
+                                                              and mode is LocalizationMode.FUSED),
                                            compass=args.compass if mode is LocalizationMode.FUSED else CompassUse.OFF),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]

@@ -11,27 +11,8 @@ pytest.importorskip("cv2")
 from sims.experiments import run_episode  # noqa: E402
 from sims.localization import LocalizationMode, LocalizerSpec  # noqa: E402
 from sims.nav.episodes import episode_list  # noqa: E402
-from sims.world.config import SimConfig  # noqa: E402
-from sims.world.env import PointNavEnv  # noqa: E402
 from sims.world.types import Action, Split  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    """A small untrained VOT: the alignment starts from it (and the gyro's yaw)."""
-    from vo_model import VOT, named_config, save_checkpoint
-
-    torch.manual_seed(0)
-    model = VOT(named_config("tiny", dim=32, depth=1, heads=2))
-    path = tmp_path_factory.mktemp("vot") / "tiny_untrained"
-    save_checkpoint(path, model)
-    return path
-
-
-@pytest.fixture(scope="module")
-def env():
-    with PointNavEnv(SimConfig()) as e:
-        yield e
+from tests.sims.test_vo_modes import checkpoint, env  # noqa: E402,F401  (the untrained VOT, the world)
 
 
 @pytest.fixture(scope="module")

@@ -115,6 +115,24 @@ def test_refine_depth_start_starts_the_alignment_elsewhere(tmp_path):
     assert default["ate"] != dstart["ate"]
 
 
+def test_the_refinement_runs_in_the_background_unless_inline(tmp_path):
+    """By default each step's alignment is fused one step late, so the estimate the policy acts on
+    (the trajectory ATE is taken over) differs from --refine-inline's; every step is aligned
+    either way, and the last one is flushed into the final goal estimate."""
+    pytest.importorskip("cv2")
+    common = ["--episodes", "1", "--max-steps", "8", "--localization", "fused", "--no-plots"]
+    assert run_cli.main(common + ["--out", str(tmp_path / "default")]) == 0
+    assert run_cli.main(common + ["--refine-inline", "--out", str(tmp_path / "inline")]) == 0
+    default, inline = (json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]
+                       for d in ("default", "inline"))
+    for ep in (default, inline):
+        counts = ep["health"]["refine"]
+        assert counts["accepted"] + counts["rejected"] == ep["num_steps"] == 8
+        assert ep["health"]["vo"]["accepted"] + ep["health"]["vo"]["rejected"] == 8
+    assert default["ate"] != inline["ate"]
+    assert default["goal_error"] < 0.1 and inline["goal_error"] < 0.1
+
+
 def test_compass_fuses_headings_without_depth_by_default(tmp_path):
     """Depth dropped, the compass's headings reach the estimator (its health counts them) unless
     --compass off; with depth there, only --compass always reads it."""
@@ -136,6 +154,7 @@ def test_compass_fuses_headings_without_depth_by_default(tmp_path):
                                   ["--refine-floors", "depth_fit", "--no-refine"], ["--refine-floors", "some"],
                                   ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"],
                                   ["--refine-depth-start", "--no-refine"], ["--compass", "always", "--localization", "vo"],
+                                  ["--refine-inline", "--no-refine"], ["--refine-inline", "--localization", "vo"],
                                   ["--compass", "sometimes"]])
 def test_bad_arguments_exit_2(args, tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
