@@ -1,8 +1,8 @@
 """End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF,
 with each VOT increment refined by dense RGB-D alignment and the accelerometer fused
-(`fused+refine+accel`, what `sims/run.py` runs; `+bg`: the alignment in a child process while the
-robot acts, fused one step late, `refine_background`; `+dstart`: the alignment started from the
-VOT on depth alone, `refine_depth_start`), with the refinement alone (`fused+refine`) and
+(`fused+refine+accel`, aligned before the policy acts; `+bg`: the alignment in a child process while
+the robot acts, fused one step late, `refine_background`, what `sims/run.py` runs; `+dstart`: the
+alignment started from the VOT on depth alone, `refine_depth_start`), with the refinement alone (`fused+refine`) and
 without (`fused`), and with the raw VOT (`vo`), and with depth dropped with and without the
 Manhattan-world compass (`-depth`; the RGB-only pairs are not aligned, the compass reads every
 frame), against the same episode with oracle localization, all in the same run.
@@ -40,9 +40,9 @@ from sims.nav.policy import PolicyConfig
 NO_DEPTH = Faults(drop=frozenset({Modality.DEPTH}))
 # name -> (localizer, the inputs localization loses)
 MODES = {"oracle": (LocalizerSpec(LocalizationMode.ORACLE), NO_FAULTS),
-         "fused+refine+accel": (LocalizerSpec(LocalizationMode.FUSED, accel=True), NO_FAULTS),  # sims/run.py's fused
+         "fused+refine+accel": (LocalizerSpec(LocalizationMode.FUSED, accel=True), NO_FAULTS),
          "fused+refine+accel+bg": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_background=True),
-                                   NO_FAULTS),
+                                   NO_FAULTS),  # sims/run.py's fused
          "fused+refine+accel+dstart": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_depth_start=True),
                                        NO_FAULTS),
          "fused+refine": (LocalizerSpec(LocalizationMode.FUSED), NO_FAULTS),

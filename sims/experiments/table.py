@@ -123,7 +123,7 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     if "inv" in models:
         rows.extend(ExperimentRow(LocalizationMode.FUSED, model="inv", refine=refine, accel=True)
                     for refine in (False, True))
-        # What the default system (sims/run.py's fused) does when a modality is missing, and with
+        # What the default system (sims/run.py's fused, aligned inline) does when a modality is missing, and with
         # depth missing what the RGB-only alignment would do instead.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True)
                     for drop in VISION_DROPS[1:])
@@ -137,8 +137,8 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         # the rows above keep it off). RGB dropped, it reads nothing: that row would be one above.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, compass=True)
                     for drop in (frozenset(), frozenset({Modality.DEPTH})))
-        # The refinement in the background (fused one step late). Depth dropped, nothing is
-        # aligned, so that row would be the one without it.
+        # The refinement in the background (fused one step late), what sims/run.py's fused runs.
+        # Depth dropped, nothing is aligned, so that row would be the one without it.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, background=True)
                     for drop in VISION_DROPS[:2])
     return rows
