@@ -118,7 +118,6 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
     collided = False
     collisions_at = []
     refined = []
-    steps_seen: list[tuple[int, np.ndarray]] = []  # (action, true increment) of the last two steps
     for k in range(max_steps):
         action = policy.act(obs, active.pose(), active.goal(), collided)
         step = env.step(action)
@@ -132,8 +131,7 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
             break
         seen_step, seen_prev, frozen = faults.view(k, step, obs, frozen)
         active.update(seen_step, seen_prev)
-        steps_seen = (steps_seen + [(int(action), np.array(step.true_delta, float))])[-2:]
-        record_refined(active, steps_seen, refined)
+        record_refined(active, refined)
         est_path.append(se2.compose(start, active.pose()))
         covs.append(active.covariance())
         for name, loc in shadow.items():
@@ -148,8 +146,7 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
             collisions_at.append(k)
         obs = step.obs
     active.flush()  # a background alignment of the last step: the final goal estimate has it
-    if steps_seen:
-        record_refined(active, steps_seen + [(int(Action.STOP), np.zeros(3))], refined)
+    record_refined(active, refined)
     true_path, est_path = np.array(true_path), np.array(est_path)
     err = est_path[:, :2] - true_path[:, :2]
 
@@ -174,15 +171,16 @@ def run_episode(env: PointNavEnv, episode: Episode, localizer: LocalizerSpec | L
         accel_scale=None if scale is None else scale[0], accel_scale_cov=None if scale is None else scale[1])
 
 
-def record_refined(localizer: Any, steps_seen: list[tuple[int, np.ndarray]], out: list) -> None:
+def record_refined(localizer: Any, out: list) -> None:
     """Append the alignment `localizer` fused at its last update (or flush), when it passed its
-    check, with the action and true increment of its own step: the last of `steps_seen`, or the
-    one before for a background alignment (`last_refined_lag` 1)."""
+    check, with the action and true increment of the step it aligned (`last_refined_step`: for a
+    background alignment the step before the update's)."""
     r = getattr(localizer, "last_refined", None)
     if r is None or not r.ok:
         return
-    action, truth = steps_seen[-1 - int(getattr(localizer, "last_refined_lag", 0))]
-    out.append((action, r.mode, r.increment.copy(), r.cov.copy(), truth, depth_at_floor(r.mode, r.diagnostics)))
+    step = localizer.last_refined_step
+    out.append((int(step.action), r.mode, r.increment.copy(), r.cov.copy(), np.array(step.true_delta, float),
+                depth_at_floor(r.mode, r.diagnostics)))
 
 
 _ENV = None

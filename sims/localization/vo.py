@@ -188,6 +188,7 @@ class FusedLocalizer(WheelImuLocalizer):
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
         self.last_refined_lag = 0  # steps back the step of last_refined lies (background: 1)
+        self.last_refined_step: StepResult | None = None  # the step last_refined aligned
         self._pending: tuple | None = None
         self._refine_counts = [0, 0]
         self.compass = compass
@@ -201,7 +202,7 @@ class FusedLocalizer(WheelImuLocalizer):
         if self._pending is not None:
             self.refiner.discard()
             self._pending = None
-        self.last_refined, self.last_refined_lag = None, 0
+        self.last_refined, self.last_refined_lag, self.last_refined_step = None, 0, None
         self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
         self._heading.reset()
         self.last_compass = None
@@ -226,10 +227,10 @@ class FusedLocalizer(WheelImuLocalizer):
             return None
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
         r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw)
-        return self._took(r, lag=0)
+        return self._took(r, step, lag=0)
 
-    def _took(self, r: RefinedStep, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
-        self.last_refined, self.last_refined_lag = r, lag
+    def _took(self, r: RefinedStep, step: StepResult, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
+        self.last_refined, self.last_refined_lag, self.last_refined_step = r, lag, step
         self._refine_counts[0 if r.ok else 1] += 1
         return (r.increment, r.cov) if r.ok else None
 
@@ -253,13 +254,13 @@ class FusedLocalizer(WheelImuLocalizer):
             return
         step, prev_obs, vo, depth_only, mods = self._pending
         self._pending = None
-        refined = self._took(self.refiner.result(), lag=1)
+        refined = self._took(self.refiner.result(), step, lag=1)
         self._fuse_vo(step, prev_obs, vo, depth_only, refined, mods)
 
     def flush(self) -> None:
         """Fuse the background alignment still in flight, if any (at the end of an episode: the
         last step's alignment would otherwise wait for an update that never comes)."""
-        self.last_refined, self.last_refined_lag = None, 0
+        self.last_refined, self.last_refined_lag, self.last_refined_step = None, 0, None
         if self._pending is not None:
             with self._est.batch():
                 self._fuse_pending()
@@ -300,7 +301,7 @@ class FusedLocalizer(WheelImuLocalizer):
         return fe.predict(step, prev_obs, action_only=False), False
 
     def _update(self, step: StepResult, prev_obs: Observation) -> None:
-        self.last_refined, self.last_refined_lag = None, 0
+        self.last_refined, self.last_refined_lag, self.last_refined_step = None, 0, None
         self._add_imu(step)
         self._fuse_pending()
         vo, depth_only = self._vo(step, prev_obs)
@@ -323,8 +324,6 @@ class FusedLocalizer(WheelImuLocalizer):
         if depth_only:
             # The alignment was started from the depth-only VOT and failed its check: what is
             # fused instead is the VOT on every modality, as without depth_start.
-            vo = self.front_end.predict(step, prev_obs, action_only=False, present=mods)
-            if not self.background:
-                self._last = vo
+            vo = self._last = self.front_end.predict(step, prev_obs, action_only=False, present=mods)
         cov = vo[1] * np.outer(self._vo_scale, self._vo_scale)
         self._est.add_odometry(float(step.t0), float(step.t1), vo[0], cov, source="vo")
