@@ -156,11 +156,25 @@ def test_compass_fuses_headings_without_depth_by_default(tmp_path):
                                   ["--refine-depth-start", "--no-refine"], ["--compass", "always", "--localization", "vo"],
                                   ["--refine-inline", "--no-refine"], ["--refine-inline", "--localization", "vo"],
                                   ["--compass", "sometimes"]])
-def test_bad_arguments_exit_2(args, tmp_path):
-    proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), *args, "--out", str(tmp_path)],
+def test_bad_arguments_exit_2(args, tmp_path, capsys, monkeypatch):
+    """In this process (the script's entry point is run once below): each argument set is an
+    argparse error, exit status 2, before any episode runs."""
+    def accepted(*a, **k):
+        raise AssertionError(f"{args} were accepted: episodes started")
+
+    monkeypatch.setattr(run_cli, "run_tasks", accepted)
+    with pytest.raises(SystemExit) as err:
+        run_cli.main([*args, "--out", str(tmp_path)])
+    assert err.value.code == 2
+    assert "error" in capsys.readouterr().err
+
+
+def test_bad_arguments_exit_2_from_the_script(tmp_path):
+    """`python sims/run.py` itself turns an argument error into exit status 2 and a message."""
+    proc = subprocess.run([sys.executable, str(ROOT / "sims" / "run.py"), "--episodes", "0", "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
-    assert "error" in proc.stderr
+    assert "error" in proc.stderr and "--episodes must be >= 1" in proc.stderr
 
 
 def test_help_explains_the_options():
