@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import socket
 import subprocess
 import sys
 
@@ -17,6 +18,7 @@ from vo_model import load_checkpoint, write_synthetic_collection
 from vo_model.distributed import DistContext, context_from_env, decision_of_rank0, mean_over_ranks, rank_part
 from vo_model.train import main as train_main
 
+TIMEOUT = 300
 SET = ["--set", "frame_width=32", "frame_height=16", "dim=32", "depth=1", "heads=2", "stem_layers=2"]
 
 
@@ -25,11 +27,39 @@ def _log(path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def _torchrun(nproc: int, args: list[str]) -> subprocess.CompletedProcess:
+# Two runs one after the other in the same torchrun job, each a fresh `vo_model.train` main that
+# joins the process group and leaves it: this saves starting the launcher and importing torch once
+# more. The second run meets at a store of its own (rank 0 serves it on a port the test picked),
+# since the launcher's still holds the first run's rendezvous.
+SEQUENCE = """import json, os, sys
+from vo_model.train import main
+first, then, port = json.loads(sys.argv[1])
+if main(first) != 0:
+    sys.exit(1)
+os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), TORCHELASTIC_USE_AGENT_STORE="False")
+sys.exit(main(then))
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _torchrun(nproc: int, args: list[str], then: list[str] | None = None, workdir=None) -> subprocess.CompletedProcess:
+    """`python -m vo_model.train ARGS` in `nproc` processes started by torchrun; with `then`, the
+    same processes run `vo_model.train THEN` after it (a second run of the same job; its script is
+    written to `workdir`)."""
     env = {k: v for k, v in os.environ.items() if k not in ("RANK", "WORLD_SIZE", "LOCAL_RANK")}
-    return subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
-                           f"--nproc-per-node={nproc}", "-m", "vo_model.train", *args],
-                          capture_output=True, text=True, env=env, timeout=300)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc-per-node={nproc}"]
+    if then is None:
+        cmd += ["-m", "vo_model.train", *args]
+    else:
+        script = workdir / "train_twice.py"
+        script.write_text(SEQUENCE)
+        cmd += [str(script), json.dumps([args, then, _free_port()])]
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=TIMEOUT)
 
 
 def test_rank_part_splits_a_global_batch_into_contiguous_equal_parts():
@@ -74,7 +104,11 @@ def test_two_gloo_processes_train_like_one_and_save_a_loadable_checkpoint(tmp_pa
     # No inverse-consistency term: it is averaged over each rank's turn pairs, so only with it off
     # is the 2-process loss exactly the 1-process one (up to float reduction order).
     args = ["--data", str(data), "--batch-size", "16", "--epochs", "2", "--no-invariance", "--quiet", *SET]
-    done = _torchrun(2, [*args, "--out", str(tmp_path / "ddp")])
+    cut = [*args, "--out", str(tmp_path / "cut")]
+    # The uninterrupted run, then (in the same two processes) one stopped by the time budget after
+    # one step: rank 0's clock decides for both ranks.
+    done = _torchrun(2, [*args, "--out", str(tmp_path / "ddp")], then=[*cut, "--time-budget", "0.00001"],
+                    workdir=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     assert train_main([*args, "--out", str(tmp_path / "one")]) == 0
 
@@ -94,11 +128,8 @@ def test_two_gloo_processes_train_like_one_and_save_a_loadable_checkpoint(tmp_pa
     a, b = reference.state_dict(), trained.state_dict()
     assert max(float((a[k] - b[k]).abs().max()) for k in a) < 1e-4
 
-    # Stopped by the time budget after one step (rank 0's clock decides for both ranks), then
-    # resumed by both ranks from rank 0's checkpoint: the same weights as the uninterrupted run.
-    cut = [*args, "--out", str(tmp_path / "cut")]
-    done = _torchrun(2, [*cut, "--time-budget", "0.00001"])
-    assert done.returncode == 0, done.stderr[-3000:]
+    # The run stopped by the time budget, then resumed by two fresh processes from rank 0's
+    # checkpoint: the same weights as the uninterrupted run.
     state = json.loads((tmp_path / "cut" / "last.json").read_text())["train_state"]
     assert (state["epoch"], state["step_in_epoch"]) == (0, 1)
     done = _torchrun(2, [*cut, "--resume"])
