@@ -116,13 +116,16 @@ def test_every_backend_on_the_whole_log(logs, calibrations, name, backend):
 
 # -- NLOS outliers -------------------------------------------------------------------------------------
 def check_nlos(logs, calibrations, name: str, backend: str, steps: int | None, seed: int,
-               ate_ratio: float = 1.1, **settings) -> None:
+               ate_ratio: float = 1.1, run=None, **settings) -> None:
     """5 % of the ranges made 3-15 m too long: at least 90 % of them refused (those that pass are
     a few metres long while the pose is known to about a metre), clean ones refused no more often
-    than the gate's false-alarm rate allows, and the ATE within `ate_ratio` of the clean run's."""
+    than the gate's false-alarm rate allows, and the ATE within `ate_ratio` of the clean run's.
+    `run`: that run with outliers if the caller has it already (the same configuration, rows and
+    steps), else it is run here."""
     log = logs[name]
     rows, mask = inject_nlos(log.ranges, np.random.default_rng(seed), 0.05)
-    run = run_estimator(log, plaza_config(backend, **settings), calibrations[name], rows, steps)
+    if run is None:
+        run = run_estimator(log, plaza_config(backend, **settings), calibrations[name], rows, steps)
     used = mask[: len(run.accepted)]
     assert used.sum() >= 10
     assert np.sum(~run.accepted & used) >= 0.9 * used.sum()
@@ -147,14 +150,16 @@ def test_gate_recovers_from_an_nlos_range_accepted_after_the_gap(logs, calibrati
     log = logs["Plaza1"]
     rows = inject_nlos(log.ranges, np.random.default_rng(0), 0.05)[0]
     after = slice(PLAZA1_GAP_END_ROW, PLAZA1_AFTER_GAP + 1)
-    errors = {}
+    errors, runs = {}, {}
     for recovery in [None, (6, 10)]:
-        run = run_estimator(log, plaza_config("ekf", gate_recovery=recovery), calibrations["Plaza1"], rows,
-                            PLAZA1_AFTER_GAP)
-        errors[recovery] = metrics.ate(run.poses[after], log.gt[after, 1:4]).trans_rmse
+        runs[recovery] = run_estimator(log, plaza_config("ekf", gate_recovery=recovery), calibrations["Plaza1"],
+                                       rows, PLAZA1_AFTER_GAP)
+        errors[recovery] = metrics.ate(runs[recovery].poses[after], log.gt[after, 1:4]).trans_rmse
     assert errors[None] > 10.0  # the fault, kept visible
     assert errors[(6, 10)] < 2.5
-    check_nlos(logs, calibrations, "Plaza1", "ekf", PLAZA1_AFTER_GAP, 0, ate_ratio=2.0)
+    # (6, 10) is the default: the run with recovery is check_nlos's run with outliers (seed 0)
+    assert plaza_config("ekf", gate_recovery=(6, 10)) == plaza_config("ekf")
+    check_nlos(logs, calibrations, "Plaza1", "ekf", PLAZA1_AFTER_GAP, 0, ate_ratio=2.0, run=runs[(6, 10)])
 
 
 @pytest.mark.slow
