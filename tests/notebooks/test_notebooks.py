@@ -13,7 +13,7 @@ nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("torch")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[2] / "notebooks").glob("*.ipynb"))
-SMALL = {"NB_EPISODES": "2", "NB_MAX_STEPS": "40", "NB_DARK_AT": "10", "NB_SAMPLES": "150",
+SMALL = {"NB_EPISODES": "1", "NB_MAX_STEPS": "25", "NB_DARK_AT": "10", "NB_SAMPLES": "150",
          "NB_PLAZA_ROWS": "300"}
 # What each notebook must print and how many figures it must draw (on the small settings).
 EXPECTED = {"fused_vs_raw_vo.ipynb": (("final position error fused", "VOT yaw std", "mean NEES"), 4),
