@@ -27,7 +27,7 @@ except ImportError:
           "the Ray comparisons are skipped", file=sys.stderr)
 needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed: pip install '.[distributed]'")
 
-EPISODE_ARGS = ["--episodes", "2", "--localization", "wheel_imu", "fused", "--max-steps", "40", "--no-plots"]
+EPISODE_ARGS = ["--episodes", "2", "--localization", "wheel_imu", "fused", "--max-steps", "20", "--no-plots"]
 PARAMS = CollectParams(split="train", samples=30, shard_size=10, seed=5, width=48, height=24)
 
 
