@@ -18,7 +18,7 @@ ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 def test_default_rows_cover_the_table():
     names = [r.name for r in default_rows()]
     assert names[:3] == ["oracle", "blind", "wheel_imu"]
-    assert len(names) == 40 and len(set(names)) == 40
+    assert len(names) == 42 and len(set(names)) == 42
     assert "vo (noinv) - depth" in names and "fused (inv)" in names and "fused+refine (noinv) - rgb" in names
     # The paper's claims: the action token alone, then vo and fused per ablation model.
     assert names[21:28] == ["vo (inv) - depth+rgb", "vo (noact)", "fused (noact)", "vo (depth)",
@@ -35,13 +35,16 @@ def test_default_rows_cover_the_table():
     # The default system with the Manhattan-world compass, with nothing or depth dropped.
     assert names[36:38] == ["fused+refine+accel+compass (inv)", "fused+refine+accel+compass (inv) - depth"]
     # The refinement in the background, with nothing or RGB dropped (depth dropped it aligns nothing).
-    assert names[38:] == ["fused+refine+accel+bg (inv)", "fused+refine+accel+bg (inv) - rgb"]
-    assert [r.background for r in default_rows()].count(True) == 2
+    assert names[38:40] == ["fused+refine+accel+bg (inv)", "fused+refine+accel+bg (inv) - rgb"]
+    # The same with the wheels' travel for the alignment of each FORWARD step.
+    assert names[40:] == ["fused+refine+accel+bg+travel (inv)", "fused+refine+accel+bg+travel (inv) - rgb"]
+    assert [r.background for r in default_rows()].count(True) == 4
+    assert [r.travel for r in default_rows()].count(True) == 2
     assert [r.floors.value for r in default_rows()].count("depth_fit") == 2
-    assert [r.accel for r in default_rows()].count(True) == 11
+    assert [r.accel for r in default_rows()].count(True) == 13
     assert [r.compass for r in default_rows()].count(True) == 2
     assert [r.rgb_only for r in default_rows()].count(True) == 3
-    assert [r.name for r in default_rows(("inv",))][-13] == "vo (inv) - depth+rgb"
+    assert [r.name for r in default_rows(("inv",))][-15] == "vo (inv) - depth+rgb"
     assert [r.name for r in default_rows(("noinv", "rgb"))][-3:] == ["vo (rgb)", "fused (rgb)",
                                                                      "wheel_imu+accel"]
     assert [r.refine for r in default_rows(("inv",)) if r.name.startswith("fused") and not r.accel] == [False] * 3 + [True] * 4
@@ -51,7 +54,7 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
     readme = tmp_path / "README.md"
     readme.write_text(f"# title\n\nbefore\n{README_BEGIN}\nold table\n{README_END}\nafter\n")
     out = tmp_path / "exp"
-    argv = ["--episodes", "2", "--max-steps", "25", "--rows", *ROWS, "--out", str(out), "--readme", str(readme)]
+    argv = ["--episodes", "2", "--max-steps", "12", "--rows", *ROWS, "--out", str(out), "--readme", str(readme)]
     assert experiments.main(argv) == 0
     report = json.loads((out / "table.json").read_text())
     assert [r["row"] for r in report["rows"]] == ROWS

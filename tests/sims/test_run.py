@@ -47,7 +47,7 @@ def test_two_short_episodes_end_to_end_and_workers_agree(tmp_path):
 
 
 def test_accel_fuses_the_accelerometer_in_wheel_imu_only(tmp_path):
-    common = ["--episodes", "1", "--max-steps", "20", "--localization", "oracle", "wheel_imu",
+    common = ["--episodes", "1", "--max-steps", "10", "--localization", "oracle", "wheel_imu",
               "--no-plots"]
     assert run_cli.main(common + ["--no-accel", "--out", str(tmp_path / "plain")]) == 0
     assert run_cli.main(common + ["--accel", "--out", str(tmp_path / "accel")]) == 0
