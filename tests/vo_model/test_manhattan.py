@@ -118,16 +118,15 @@ def test_evaluate_compass_on_a_collected_split(tmp_path, capsys):
     """`python -m vo_model.evaluate_compass` on 40 frames the simulator collected: readings on a
     share of them, each within a degree or two of the true heading modulo 90 degrees."""
     import json
-    import subprocess
-    import sys
 
     pytest.importorskip("pybullet")
+    from sims.collect import main as collect_main  # the module `python -m sims.collect` runs
     from vo_model import evaluate_compass
 
     out = tmp_path / "c"
-    done = subprocess.run([sys.executable, "-m", "sims.collect", "--split", "val", "--seed", "5", "--samples", "40",
-                           "--size", "341x192", "--workers", "1", "--out", str(out)], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert collect_main(["--split", "val", "--seed", "5", "--samples", "40", "--size", "341x192", "--workers", "1",
+                         "--out", str(out)]) == 0
+    capsys.readouterr()
     assert evaluate_compass.main(["--data", str(out), "--quiet", "--json", str(tmp_path / "m.json")]) == 0
     m = json.loads((tmp_path / "m.json").read_text())
     assert m["frames"] == 40 and 0.1 <= m["reading"] <= 0.9
