@@ -11,7 +11,9 @@ covariance (over the pairs the check passes; ideal 0.954 and 3), and millisecond
 "start" rows are the VOT + gyro guess itself; the "used" rows take the refinement where its check
 passes and the start elsewhere, which is what a localizer would fuse. With --start-depth-only the
 VOT of an RGB-D pair's start sees depth alone, and a flagged pair falls back to the VOT on both
-modalities (what the navigation loop's fused does with `--refine-depth-start`).
+modalities (what the navigation loop's fused does with `--refine-depth-start`). With --wheels
+each FORWARD pair without a collision also gets the wheels' travel (`travel_from_wheels` of the
+distance they rolled), as the navigation loop's fused does.
 
 --calibrate prints the covariance factors of `vo_model.refine.DEFAULT_COV_CALIBRATION` fitted on
 the given data (use a train-split collection, never the one you report).
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .config import ACTION_NAMES
+from .config import ACTION_NAMES, ACTIONS
 
 __all__ = ["run", "metrics", "fit_calibration", "markdown_table", "main"]
 
@@ -38,7 +40,7 @@ SUBSETS = {"rgbd": ("rgb", "depth"), "rgb": ("rgb",), "depth": ("depth",)}
 SUBSET_NAMES = {"rgbd": "RGB+D", "rgb": "RGB only", "depth": "depth only"}
 FAIL_CM, FAIL_DEG = 10.0, 5.0
 DIAGNOSTICS = ("points", "inlier_fraction", "sigma_photometric", "sigma_depth", "dz", "tilt_deg",
-               "correction_chi2", "aligned", "cpu_seconds")
+               "correction_chi2", "aligned", "cpu_seconds", "travel_chi2", "travel_overruled", "travel_switched")
 
 
 def _native_size(root: str) -> tuple[int, int]:
@@ -99,20 +101,24 @@ def vot_predictions(model: Any, data: Any, modalities: Sequence[str], batch_size
 
 
 def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyro: bool = True,
-        gyro_std: float | None = None, progress: bool = True, start_depth_only: bool = False
-        ) -> dict[str, dict[str, np.ndarray]]:
+        gyro_std: float | None = None, progress: bool = True, start_depth_only: bool = False,
+        use_wheels: bool = False) -> dict[str, dict[str, np.ndarray]]:
     """Per mode: arrays of start, start_cov, refined, cov, ok, reason, seconds, and the VOT's
     seconds a pair. `start_depth_only`: on RGB-D pairs the VOT of the start sees depth alone (RGB
     goes to the alignment only) and a flagged pair falls back to the VOT on both ("fallback"), as
     the navigation loop's fused does with `refine_depth_start`; otherwise the fallback is the
-    start."""
-    from .refine import GYRO_YAW_STD, RGBDFrame, PinholeIntrinsics, RGBDRefiner, start_guess
+    start. `use_wheels`: FORWARD pairs without a collision get the wheels' travel."""
+    from .refine import GYRO_YAW_STD, RGBDFrame, PinholeIntrinsics, RGBDRefiner, start_guess, travel_from_wheels
 
     w, h = data.frame_size
     refiner = RGBDRefiner(PinholeIntrinsics.from_hfov(w, h, model.config.hfov_deg), params)
     a = data.arrays
     gyro = a["imu"][:, 0].astype(np.float64) if use_gyro else None
     std = GYRO_YAW_STD if gyro_std is None else gyro_std
+    travel: list[tuple[float, float] | None] = [None] * len(data)
+    if use_wheels:
+        straight = (a["action"] == ACTIONS["FORWARD"]) & ~a["collided"].astype(bool)
+        travel = [travel_from_wheels(float(a["wheel"][i, 0])) if straight[i] else None for i in range(len(data))]
     out: dict[str, dict[str, np.ndarray]] = {}
     for mode in modes:
         mods = SUBSETS[mode]
@@ -142,7 +148,7 @@ def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyr
                        depth=a["depth_t"][i].astype(np.float32) / 1000.0 if "depth" in mods else None)
             f1 = RGBDFrame(rgb=a["rgb_t1"][i] if "rgb" in mods else None,
                        depth=a["depth_t1"][i].astype(np.float32) / 1000.0 if "depth" in mods else None)
-            r = refiner.refine(f0, f1, guess[i], gcov[i])
+            r = refiner.refine(f0, f1, guess[i], gcov[i], travel[i])
             res["refined"][i], res["cov"][i], res["ok"][i] = r.increment, r.cov, r.ok
             res["mode"][i], res["reason"][i] = r.mode, r.reason
             res["seconds"][i] = r.diagnostics.get("seconds", 0.0)
@@ -333,6 +339,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--start-depth-only", action="store_true",
                     help="start RGB-D pairs from the VOT on depth alone, falling back to the VOT on both "
                          "where the check fails (the loop's fused with --refine-depth-start)")
+    ap.add_argument("--wheels", action="store_true",
+                    help="give FORWARD pairs without a collision the wheels' travel (the loop's fused does)")
     ap.add_argument("--limit", type=int, default=None, help="use the first N pairs")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
     ap.add_argument("--save", default=None, help="write the per-pair arrays to this .npz file")
@@ -378,12 +386,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     res = run(data, model, modes, params, use_gyro=not args.no_gyro, gyro_std=args.gyro_std,
-              progress=not args.quiet, start_depth_only=args.start_depth_only)
+              progress=not args.quiet, start_depth_only=args.start_depth_only, use_wheels=args.wheels)
     truth = data.arrays["delta"].astype(np.float64)
     m = metrics(res, truth, data.arrays["action"])
     size = args.size or (w, h)
     print(f"alignment at {size[0]}x{size[1]}, start: VOT{' (depth alone)' if args.start_depth_only else ''} translation + "
-          f"{'VOT' if args.no_gyro else 'gyro'} yaw")
+          f"{'VOT' if args.no_gyro else 'gyro'} yaw{' (+ the wheels travel)' if args.wheels else ''}")
     print(markdown_table(m, len(data)))
     if args.calibrate:
         cal = fit_calibration(res, truth, dict(params.cov_calibration))

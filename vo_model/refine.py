@@ -52,7 +52,8 @@ from vo_model.memo import FrameMemo
 __all__ = [
     "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
     "se2_to_camera", "camera_to_se2", "reproject_frame", "floor_depth_prior", "require_cv2",
-    "start_guess", "GYRO_YAW_STD", "DEPTH_SIGMA_FLOOR",
+    "start_guess", "travel_from_wheels", "GYRO_YAW_STD", "DEPTH_SIGMA_FLOOR", "WHEEL_TRAVEL_BIAS",
+    "WHEEL_TRAVEL_REL_STD",
 ]
 
 # Std (rad) of the gyro's integrated yaw over one 1 s action: white noise of 0.002 rad/s/sqrt(Hz)
@@ -110,6 +111,32 @@ def start_guess(vot_mean: np.ndarray, vot_cov: np.ndarray, gyro_yaw: float | np.
         cov[..., :, 2] = 0.0
         cov[..., 2, 2] = gyro_std ** 2
     return guess, cov
+
+
+# The wheels of this world over one straight drive (sims.world.config.WheelConfig): they
+# over-report the distance rolled by 1 % on average, with a spread of 2 % slip per step and a 2 %
+# calibration error per episode (in quadrature: 2.8 %). Measured on collected FORWARD pairs
+# without a collision: reading minus the true translation's length 0.05 to 0.35 cm on average,
+# spread 0.7-0.8 cm (2.5-2.9 %).
+WHEEL_TRAVEL_BIAS = 0.01
+WHEEL_TRAVEL_REL_STD = math.hypot(0.02, 0.02)
+
+
+def travel_from_wheels(distance: float, bias: float = WHEEL_TRAVEL_BIAS, rel_std: float = WHEEL_TRAVEL_REL_STD,
+                       floor: float = 1e-3) -> tuple[float, float]:
+    """The `travel` of `RGBDRefiner.refine` (the length of the step's translation, m, and its
+    std, m) from the distance (m) the wheels rolled over a straight drive: the reading less its
+    mean over-report `bias` (a fraction), with `rel_std` of it plus `floor` m as the std.
+    Meaningful for a straight drive without a collision only: a turn in place rolls the wheels
+    against each other while the body slips a few centimetres, and blocked wheels keep turning."""
+    d = float(distance)
+    if not (math.isfinite(d) and d >= 0.0):
+        raise ValueError(f"distance must be finite metres >= 0, got {distance!r}")
+    if not (math.isfinite(bias) and bias > -1.0) or not (math.isfinite(rel_std) and rel_std >= 0.0) \
+            or not (math.isfinite(floor) and floor > 0.0):
+        raise ValueError(f"bias must be > -1, rel_std >= 0 and floor > 0, got {bias!r}, {rel_std!r}, {floor!r}")
+    d = d / (1.0 + bias)
+    return d, rel_std * d + floor
 
 
 # --------------------------------------------------------------------------------------------
@@ -453,7 +480,8 @@ DEFAULT_COV_CALIBRATION: dict[str, tuple[tuple[float, float, float], tuple[float
 RESTART_SIDEWAYS_STD = 0.05
 
 # Why a result fails the check (`RefineResult.reason`), in the order the check tries them.
-CHECK_REASONS = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large")
+CHECK_REASONS = ("alignment failed", "few points", "low inlier fraction", "not planar", "correction too large",
+                 "travel disagrees")
 
 
 @dataclass(frozen=True)
@@ -496,6 +524,23 @@ class RefineParams:
     `restart_tie` (capped) of the result make it their mixture, each weighted by its likelihood
     under the guess and its covariance (equally without one). Empty: no
     restarts. The thresholds were decided on train pairs (2000 of collection seed 1, 600 of seed 0).
+    The restarts also run where the result fails its check for one of `restart_reasons`; a rival
+    then replaces it by the same rule, and without one it stays refused.
+    `travel_chi2`, `travel_switch_chi2`, `travel_window`: with a `travel` (the length of the
+    translation measured by the wheels, and its std) given to `refine`, a result whose squared
+    travel error in stds is at most `travel_chi2` passes the correction check however far it lies
+    from the guess (the wheels agree with it; a VOT far off on a large side slip is what that
+    check fires on most). A result that fails the check, or whose squared travel error exceeds
+    `travel_switch_chi2`, is replaced by the restart rival that passes the check, agrees with the
+    travel within `travel_switch_chi2`, costs at most `travel_window` (capped, per point) more
+    than the result, and has the least squared Mahalanobis distance to the guess plus squared
+    travel error, if that sum is below the result's (striped walls, whose sideways aliases cost
+    the same, differ in the length of the translation); a result that is a mixture of ties is
+    kept (see `RGBDRefiner._restart`). What then still disagrees with the travel by more than
+    `travel_reject_chi2` fails the check ("travel disagrees"): on the train pairs such results
+    were centimetres off under a covariance of millimetres. Decided on the train pairs: with the
+    wheels, FORWARD MAE and fails fell on the 2000 of seed 1 and did not change on the 600 of
+    seed 0.
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
     points at the finest level of the Gauss-Newton and the covariance.
@@ -544,6 +589,11 @@ class RefineParams:
     restart_switch: float = 0.02
     restart_switch_uncapped: float = 0.5
     restart_tie: float = 0.01
+    restart_reasons: tuple[str, ...] = ("low inlier fraction", "correction too large")
+    travel_chi2: float = 9.0
+    travel_switch_chi2: float = 4.0
+    travel_reject_chi2: float = 16.0
+    travel_window: float = 0.05
     step_tolerance: float = 1e-4
     max_last_step: float = 0.005
     cov_calibration: Mapping[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = field(
@@ -596,7 +646,11 @@ class RefineParams:
             v = float(getattr(self, name))
             if not v > 0:
                 raise ValueError(f"params.{name} must be > 0, got {v}")
-        for name in ("restart_switch", "restart_switch_uncapped", "restart_tie"):
+        if any(r not in CHECK_REASONS for r in self.restart_reasons):
+            raise ValueError(f"params.restart_reasons must be among {', '.join(CHECK_REASONS)}, "
+                             f"got {self.restart_reasons!r}")
+        for name in ("restart_switch", "restart_switch_uncapped", "restart_tie", "travel_chi2", "travel_switch_chi2",
+                     "travel_reject_chi2", "travel_window"):
             v = float(getattr(self, name))
             if not (v >= 0 and not math.isnan(v)):
                 raise ValueError(f"params.{name} must be >= 0 (math.inf: never), got {v}")
@@ -620,14 +674,16 @@ class RefineResult:
     cov: (3, 3) symmetric positive definite covariance of `increment` (m^2, m*rad, rad^2).
     ok: the failure check passed; when False, use the start guess (or the VOT) instead.
     reason: '' when ok, else why not: 'no image pair', 'alignment failed', 'few points',
-    'low inlier fraction', 'not planar' or 'correction too large'.
+    'low inlier fraction', 'not planar', 'correction too large' or (with a travel) 'travel disagrees'.
     mode: 'rgbd', 'rgb', 'depth', or '' when nothing could be aligned.
     diagnostics: numbers behind the check (points, inlier_fraction, dz, tilt_deg, correction_chi2,
     photometric / depth residual sigmas, seconds; planar_fallback 1 where the planar second
     opinion gave the result; with restarts: restart_rivals (how many distinct minima the restarts
     found), restart_gain (the best rival's capped cost per point minus the result's; negative:
     cheaper), restart_switched (1 where a rival replaced the result), restart_ties (rivals mixed
-    into the result)).
+    into the result)); with a travel: travel_chi2 (the result's squared travel error in stds),
+    travel_overruled (1 where the travel let a correction the guess found too large pass),
+    travel_switched (1 where a rival that agrees with the travel replaced the result)).
     """
 
     increment: np.ndarray
@@ -636,6 +692,11 @@ class RefineResult:
     reason: str
     mode: str
     diagnostics: dict[str, float] = field(default_factory=dict)
+
+
+def _travel_chi2(inc: np.ndarray, travel: tuple[float, float]) -> float:
+    """Squared error, in stds, of the length of the increment's translation against `travel`."""
+    return float(((math.hypot(float(inc[0]), float(inc[1])) - travel[0]) / travel[1]) ** 2)
 
 
 def _image(frame: Any, name: str, attr: str) -> np.ndarray | None:
@@ -656,7 +717,7 @@ def _image(frame: Any, name: str, attr: str) -> np.ndarray | None:
 class RGBDRefiner:
     """Refines SE(2) increments by dense alignment of consecutive RGB-D frames.
 
-    ``RGBDRefiner(intrinsics, params).refine(frame_t, frame_t1, guess, guess_cov=None)``:
+    ``RGBDRefiner(intrinsics, params).refine(frame_t, frame_t1, guess, guess_cov=None, travel=None)``:
     `intrinsics` describe the frames as given (PinholeIntrinsics, or any object with width,
     height, fx, fy, cx, cy); frames at another size are refused. Single-threaded OpenCV is the
     caller's choice (``cv2.setNumThreads``); the refiner does not change it.
@@ -742,19 +803,33 @@ class RGBDRefiner:
             raise ValueError("guess_cov: must be positive definite")
         return g, c
 
+    @staticmethod
+    def _check_travel(travel: Any) -> tuple[float, float] | None:
+        if travel is None:
+            return None
+        t = np.asarray(travel, dtype=float)
+        if t.shape != (2,) or not np.all(np.isfinite(t)) or t[0] < 0 or t[1] <= 0:
+            raise ValueError(f"travel: expected (length m >= 0, std m > 0), got {travel!r}")
+        return float(t[0]), float(t[1])
+
     # ------------------------------------------------------------------ the alignment
     def refine(self, frame_t: Any, frame_t1: Any, guess: Sequence[float] | np.ndarray,
-               guess_cov: np.ndarray | None = None) -> RefineResult:
+               guess_cov: np.ndarray | None = None, travel: Sequence[float] | None = None) -> RefineResult:
         """Refine the increment from frame t to frame t+1, starting at `guess` (dx m, dy m,
         dyaw rad; body at t+1 in body at t). `guess_cov` (3x3), when given, is the guess's
-        covariance, used by the failure check to judge the size of the correction. Uses RGB-D
-        when both frames have RGB and depth, else RGB only, else depth only."""
+        covariance, used by the failure check to judge the size of the correction. `travel`,
+        when given, is (length m, std m) of the translation as an independent sensor measured
+        it (`travel_from_wheels` on a straight drive): it overrules the correction check where it
+        agrees with the result and picks among the restarts' minima where it does not (see
+        `RefineParams`). Uses RGB-D when both frames have RGB and depth, else RGB only, else
+        depth only."""
         import time
 
         start, cpu_start = time.perf_counter(), time.process_time()
         rgb0, dep0 = self._check_frame(frame_t, "frame_t")
         rgb1, dep1 = self._check_frame(frame_t1, "frame_t1")
         g, gcov = self._check_guess(guess, guess_cov)
+        trv = self._check_travel(travel)
         p = self.params
         has_rgb = rgb0 is not None and rgb1 is not None
         has_depth = (dep0 is not None and dep1 is not None
@@ -764,26 +839,28 @@ class RGBDRefiner:
             return self._unusable(g, gcov, "no image pair", "", {})
         gray0, d0, gray1, d1 = self._working_images(mode, rgb0, dep0, rgb1, dep1)
         opencv = mode != "rgb" and p.aligner == "opencv"
-        result, levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv)
+        result, levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, opencv, trv)
         if opencv and not result.ok and p.planar_fallback and result.reason in p.fallback_reasons:
             # OpenCV's 6-DoF alignment flags a few per cent of pairs (most often a result off
             # the plane of motion) whose planar alignment from the same start is fine: the
             # planar Gauss-Newton on every level, with the same checks, is the second opinion.
-            second, second_levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, False)
+            second, second_levels = self._align(mode, gray0, d0, gray1, d1, g, gcov, False, trv)
             if second.ok:
                 second.diagnostics["planar_fallback"] = 1.0
                 cov = second.cov + np.diag(np.square(np.asarray(p.fallback_floor, dtype=float)))
                 result = RefineResult(second.increment, cov, True, "", mode, second.diagnostics)
                 levels = second_levels
-        if result.ok and mode != "rgb" and p.restarts:
-            result = self._restart(mode, gray0, d0, gray1, d1, levels, result, g, gcov)
+        if (result.ok or result.reason in p.restart_reasons) and levels and mode != "rgb" and p.restarts:
+            result = self._restart(mode, gray0, d0, gray1, d1, levels, result, g, gcov, trv)
+        if result.ok and result.diagnostics.get("travel_chi2", 0.0) > p.travel_reject_chi2:
+            result = RefineResult(result.increment, result.cov, False, "travel disagrees", mode, result.diagnostics)
         result.diagnostics["seconds"] = time.perf_counter() - start
         result.diagnostics["cpu_seconds"] = time.process_time() - cpu_start
         return result
 
     def _align(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
-               d1: np.ndarray, g: np.ndarray, gcov: np.ndarray | None, opencv: bool
-               ) -> tuple[RefineResult, list[_Level]]:
+               d1: np.ndarray, g: np.ndarray, gcov: np.ndarray | None, opencv: bool,
+               travel: tuple[float, float] | None = None) -> tuple[RefineResult, list[_Level]]:
         """One alignment of the working images from the guess `g`, with its covariance and its
         failure check: OpenCV's 6-DoF alignment polished by the planar Gauss-Newton on the finest
         levels when `opencv`, else the planar Gauss-Newton on every level. Also returns the
@@ -804,7 +881,7 @@ class RGBDRefiner:
         if n_gn > 0:
             inc, converged = self._gauss_newton(levels, inc, gn_iters)
             aligned = aligned and converged
-        return self._finish(mode, levels[0], inc, aligned, planar, g, gcov), levels
+        return self._finish(mode, levels[0], inc, aligned, planar, g, gcov, travel), levels
 
     def _pyramid(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
                  d1: np.ndarray, n: int) -> list[tuple[PinholeIntrinsics, np.ndarray, Any, Any, Any]]:
@@ -820,7 +897,7 @@ class RGBDRefiner:
                        p.min_depth, p.max_depth) for lvl, (kk, dd0, i0, i1, dd1) in enumerate(pyr) if lvl >= first]
 
     def _finish(self, mode: str, level: _Level, inc: np.ndarray, aligned: bool, planar: Mapping[str, float],
-                g: np.ndarray, gcov: np.ndarray | None) -> RefineResult:
+                g: np.ndarray, gcov: np.ndarray | None, travel: tuple[float, float] | None = None) -> RefineResult:
         """The covariance and the failure check of the increment `inc` found on the finest level."""
         p = self.params
         stats = level.normal_equations(inc, p.max_depth_diff)
@@ -838,6 +915,8 @@ class RGBDRefiner:
         corr[2] = se2.wrap_angle(float(corr[2]))
         if gcov is not None:
             diag["correction_chi2"] = float(corr @ np.linalg.solve(gcov + cov, corr))
+        if travel is not None:
+            diag["travel_chi2"] = _travel_chi2(inc, travel)
         reason = ""
         if not aligned:
             reason = "alignment failed"
@@ -848,12 +927,15 @@ class RGBDRefiner:
         elif abs(planar["dz"]) > p.max_dz or math.degrees(planar["tilt"]) > p.max_tilt_deg:
             reason = "not planar"
         elif diag.get("correction_chi2", 0.0) > p.max_correction_chi2:
-            reason = "correction too large"
+            if diag.get("travel_chi2", math.inf) <= p.travel_chi2:
+                diag["travel_overruled"] = 1.0
+            else:
+                reason = "correction too large"
         return RefineResult(np.asarray(inc, dtype=float), cov, not reason, reason, mode, diag)
 
     def _restart(self, mode: str, gray0: np.ndarray | None, d0: np.ndarray, gray1: np.ndarray | None,
                  d1: np.ndarray, levels: list[_Level], result: RefineResult, g: np.ndarray,
-                 gcov: np.ndarray | None) -> RefineResult:
+                 gcov: np.ndarray | None, travel: tuple[float, float] | None = None) -> RefineResult:
         """Looks for other minima along the sideways axis: the planar Gauss-Newton starts again
         at the guess moved sideways by each of `restarts` (in the guess's sideways stds), on the
         coarsest level and then the finest two. End points at least `restart_distance` from the
@@ -863,6 +945,9 @@ class RGBDRefiner:
         `restart_switch_uncapped` without the cap) that passes the failure check replaces the
         result; rivals within `restart_tie` of the (new) result are ties, and the result becomes
         their mixture (mean and the covariance that covers the spread), weighted by the guess.
+        A result that failed its check is never mixed: a rival replaces it or it stays refused.
+        With a `travel`, a result that fails the check or disagrees with the travel may be
+        replaced by a rival that agrees with it (`RefineParams`, travel_switch_chi2).
 
         Striped or blank walls that fill the view leave the sideways motion ambiguous: the
         alignment then settles in the minimum next to its start, which can be a stripe or two
@@ -909,16 +994,55 @@ class RGBDRefiner:
         best = 1 + int(np.argmin(gain))
         diag["restart_gain"] = float(gain.min())
         base = 0
+        planar = {"dz": 0.0, "tilt": 0.0}
         if gain[best - 1] < -p.restart_switch and plain[best] - plain[0] < -p.restart_switch_uncapped:
-            rival = self._finish(mode, level, found[best], True, {"dz": 0.0, "tilt": 0.0}, g, gcov)
+            rival = self._finish(mode, level, found[best], True, planar, g, gcov, travel)
             if rival.ok:
                 rival.diagnostics.update({k: v for k, v in diag.items() if k.startswith("restart_")},
                                          restart_switched=1.0)
                 result, diag, base = rival, rival.diagnostics, best
         ties = [j for j in range(len(found)) if abs(capped[j] - capped[base]) <= p.restart_tie]
         diag["restart_ties"] = float(len(ties) - 1)
-        if len(ties) == 1:
+        if result.ok and len(ties) > 1:
+            # Ties are a valley of equal cost (a blank wall), not separate aliases: the length
+            # of the translation would pick one of the two points where the valley crosses it, and
+            # the mixture's covariance already spans the valley; the travel does not choose here.
+            result = self._mixture(result, found, ties, base, g, gcov)
+            if travel is not None:
+                result.diagnostics["travel_chi2"] = _travel_chi2(result.increment, travel)
             return result
+        if travel is None or (result.ok and diag.get("travel_chi2", 0.0) <= p.travel_switch_chi2):
+            return result
+        # The images cannot tell the sideways aliases of a striped wall apart; the length of the
+        # translation can, where the wheels measured it. Among the minima the images leave
+        # (within travel_window of the result's cost) that agree with the travel, the guess and
+        # the travel together choose.
+        ref = capped[base] if result.ok else math.inf
+        agree = [j for j in range(len(found)) if j != base and capped[j] - ref <= p.travel_window
+                 and _travel_chi2(found[j], travel) <= p.travel_switch_chi2]
+        rivals = [r for r in (self._finish(mode, level, found[j], True, planar, g, gcov, travel) for j in agree) if r.ok]
+        if not rivals:
+            return result
+
+        def score(r: RefineResult) -> float:
+            corr = r.increment - g
+            corr[2] = se2.wrap_angle(float(corr[2]))
+            prior = float(corr @ np.linalg.solve(gcov + r.cov, corr)) if gcov is not None else 0.0
+            return prior + _travel_chi2(r.increment, travel)
+
+        pick = min(rivals, key=score)
+        if result.ok and score(pick) >= score(result):
+            return result
+        pick.diagnostics.update({k: v for k, v in diag.items() if k.startswith("restart_")}, travel_switched=1.0)
+        return pick
+
+    @staticmethod
+    def _mixture(result: RefineResult, found: Sequence[np.ndarray], ties: Sequence[int], base: int,
+                 g: np.ndarray, gcov: np.ndarray | None) -> RefineResult:
+        """The mixture of the tied minima `found[ties]` around `found[base]` (the result):
+        mean and the covariance that covers their spread, each weighted by its likelihood under
+        the guess (equally without a guess covariance)."""
+        diag = result.diagnostics
         offsets = np.array([found[j] - found[base] for j in ties])
         offsets[:, 2] = [se2.wrap_angle(float(a)) for a in offsets[:, 2]]
         # The images cannot tell the ties apart; the guess can, a little: each is weighted by its
@@ -934,7 +1058,7 @@ class RGBDRefiner:
         inc = found[base] + mean_offset
         inc[2] = se2.wrap_angle(float(inc[2]))
         cov = result.cov + (spread * weights[:, None]).T @ spread
-        return RefineResult(inc, 0.5 * (cov + cov.T), True, "", mode, diag)
+        return RefineResult(inc, 0.5 * (cov + cov.T), True, "", result.mode, diag)
 
     def _working_images(self, mode: str, rgb0: np.ndarray | None, dep0: np.ndarray | None,
                         rgb1: np.ndarray | None, dep1: np.ndarray | None

@@ -54,7 +54,8 @@ class ExperimentRow:
     fused as it is); `compass`: FUSED also fuses the Manhattan-world compass's heading of each
     RGB frame ("+compass", `vo_model.manhattan`); `background`: the refinement runs in a child
     process while the robot acts, each step's alignment fused one step late ("+bg",
-    `sims.localization.background`)."""
+    `sims.localization.background`); `travel`: the alignment of a FORWARD step also gets the
+    length of the translation the wheels measured ("+travel", `sims.localization.refined.wheel_travel`)."""
 
     mode: LocalizationMode
     drop: frozenset[Modality] = frozenset()
@@ -65,13 +66,14 @@ class ExperimentRow:
     rgb_only: bool = False
     compass: bool = False
     background: bool = False
+    travel: bool = False
 
     @property
     def name(self) -> str:
         suffix = {RefineFloors.NONE: "", RefineFloors.GLOBAL: "+floors", RefineFloors.DEPTH_FIT: "+depthfit"}
         parts = [self.mode.value + ("+refine" if self.refine else "") + ("+rgbalign" if self.rgb_only else "")
                  + ("+accel" if self.accel else "") + suffix[self.floors] + ("+compass" if self.compass else "")
-                 + ("+bg" if self.background else "")]
+                 + ("+bg" if self.background else "") + ("+travel" if self.travel else "")]
         if self.model:
             parts.append(f"({self.model})")
         if self.drop:
@@ -100,7 +102,7 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
     also aligning the RGB-only pairs (`rgb_only`); then fused+refine with the depth-fit
     floors, without and with the accelerometer; then fused+refine+accel with the compass, with
     nothing or depth dropped; last fused+refine+accel with the refinement in the background, with
-    nothing or RGB dropped. The fused+refine rows without the accelerometer
+    nothing or RGB dropped, without and with the wheels' travel for the alignment. The fused+refine rows without the accelerometer
     align RGB-only pairs freely (with depth dropped the default would make them fused's rows).
 
     Fused with all vision dropped is not a separate row: it is wheel_imu (the tests check that
@@ -141,6 +143,9 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         # Depth dropped, nothing is aligned, so that row would be the one without it.
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, background=True)
                     for drop in VISION_DROPS[:2])
+        # The same with the wheels' travel for the alignment of each FORWARD step.
+        rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, background=True,
+                                  travel=True) for drop in VISION_DROPS[:2])
     return rows
 
 
@@ -409,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
                 spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
                                      refine=row.refine, accel=row.accel, refine_floors=row.floors,
                                      refine_rgb_only=row.rgb_only, compass=row.compass,
-                                     refine_background=row.background)
+                                     refine_background=row.background, refine_travel=row.travel)
                 todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                                    max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:

@@ -73,7 +73,8 @@ class BackgroundRefiner:
         return self._in_flight
 
     def submit(self, step: StepResult, prev_obs: Observation, modalities: tuple[str, ...],
-               vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> None:
+               vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None,
+               travel: tuple[float, float] | None = None) -> None:
         """Start aligning frame t (`prev_obs`) to frame t+1 (`step.obs`); arguments as
         `StepRefiner.refine`'s. RuntimeError while an earlier result has not been taken."""
         if self._in_flight:
@@ -84,7 +85,8 @@ class BackgroundRefiner:
         alive = self._proc is not None and self._proc.poll() is None
         same_t = alive and last is not None and all(a is b for a, b in zip(frames[0], last))
         msg = ("refine", None if same_t else frames[0], frames[1], tuple(modalities),
-               np.asarray(vo_mean, float), np.asarray(vo_cov, float), None if gyro_yaw is None else float(gyro_yaw))
+               np.asarray(vo_mean, float), np.asarray(vo_cov, float), None if gyro_yaw is None else float(gyro_yaw),
+               None if travel is None else (float(travel[0]), float(travel[1])))
         self._send(msg)
         self._last_sent = frames[1]
         self._in_flight = True
@@ -183,7 +185,7 @@ def _close_all() -> None:
 
 def _serve(inp: BinaryIO, out: BinaryIO) -> None:
     """The child's loop: ("init", camera, params, floors, rgb_only) builds the refiner;
-    ("refine", frame_t or None, frame_t1, modalities, mean, cov, gyro_yaw) aligns a pair (frame t
+    ("refine", frame_t or None, frame_t1, modalities, mean, cov, gyro_yaw, travel) aligns a pair (frame t
     None: the frame t+1 of the pair before). Each gets ("ok", ...) or ("error", traceback)."""
     import traceback
 
@@ -201,11 +203,11 @@ def _serve(inp: BinaryIO, out: BinaryIO) -> None:
                 refiner = StepRefiner(*msg[1:])
                 reply: tuple = ("ok",)
             else:
-                _, f0, f1, mods, mean, cov, gyro = msg
+                _, f0, f1, mods, mean, cov, gyro, travel = msg
                 f0 = last if f0 is None else f0
                 last = f1
                 frames = [RGBDFrame(rgb=f[0], depth=f[1]) for f in (f0, f1)]
-                reply = ("ok", refiner.refine_frames(frames[0], frames[1], mods, mean, cov, gyro))
+                reply = ("ok", refiner.refine_frames(frames[0], frames[1], mods, mean, cov, gyro, travel))
         except Exception:  # the parent raises it, with this traceback
             last = None
             reply = ("error", traceback.format_exc())

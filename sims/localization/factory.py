@@ -56,7 +56,10 @@ class LocalizerSpec:
     the newest step then rests on the wheels and the IMU, so their model includes the translation
     of a turn in place, `estimator_config_for(turn_slip=True)`: without it the wheels claim that
     translation to a millimetre, and the estimate the policy acts on was overconfident, 30 val
-    episodes: averaged NEES in its band on 75 % of steps against 94 % with it)."""
+    episodes: averaged NEES in its band on 75 % of steps against 94 % with it), and whether the
+    alignment of a FORWARD step without a collision gets the length of the translation the wheels
+    measured (`refine_travel`; `sims.localization.refined.wheel_travel`, `vo_model.refine`'s
+    travel check)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -69,6 +72,7 @@ class LocalizerSpec:
     refine_depth_start: bool = False
     compass: CompassUse | bool = CompassUse.NO_DEPTH
     refine_background: bool = False
+    refine_travel: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -77,7 +81,8 @@ class LocalizerSpec:
             raise ValueError(f"backend must be one of {', '.join(FUSION_BACKENDS)}, got {self.backend!r}")
         if self.checkpoint is not None:
             object.__setattr__(self, "checkpoint", str(self.checkpoint))
-        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start", "refine_background"):
+        for name in ("accel", "accel_calibrated", "refine_rgb_only", "refine_depth_start", "refine_background",
+                     "refine_travel"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.refine_floors, (bool, str)):
@@ -88,8 +93,9 @@ class LocalizerSpec:
         if not isinstance(self.compass, (bool, str)):
             raise TypeError(f"compass must be a CompassUse or a bool, got {self.compass!r}")
         object.__setattr__(self, "compass", CompassUse.of(self.compass))
-        if self.refine_background and not self.refines:
-            raise ValueError("refine_background needs the refinement (mode fused with refine=True)")
+        for name in ("refine_background", "refine_travel"):
+            if getattr(self, name) and not self.refines:
+                raise ValueError(f"{name} needs the refinement (mode fused with refine=True)")
         if self.compass is CompassUse.ALWAYS and self.mode is not LocalizationMode.FUSED:
             raise ValueError(f"compass applies to fused only, not {self.mode.value}")
 
@@ -126,14 +132,16 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
                    refiner: Any | None = None, accel: bool = False, depth_start: bool = False,
-                   compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS) -> Localizer:
+                   compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS,
+                   refine_travel: bool = False) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (a `StepRefiner` or a
     `sims.localization.background.BackgroundRefiner`; None: no refinement), `accel`
     (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
     FUSED with a refiner, `compass` (a `vo_model.manhattan.ManhattanCompass`; None: no compass)
-    and `compass_use` (on which steps it is read) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
+    and `compass_use` (on which steps it is read) and `refine_travel` (the wheels' travel for the
+    alignment) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -145,7 +153,8 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
     if mode is LocalizationMode.VO:
         return VoLocalizer(front_end=front_end)
     return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel,
-                          depth_start=depth_start, compass=compass, compass_use=compass_use)
+                          depth_start=depth_start, compass=compass, compass_use=compass_use,
+                          refine_travel=refine_travel)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -157,7 +166,8 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                               accel_calibration=ACCEL_CALIBRATION if spec.accel_calibrated else None),
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=_refiner(spec, env.camera) if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
-                          compass=_compass(env.camera) if spec.uses_compass else None, compass_use=spec.compass)
+                          compass=_compass(env.camera) if spec.uses_compass else None, compass_use=spec.compass,
+                          refine_travel=spec.refine_travel)
 
 
 def _refiner(spec: LocalizerSpec, camera: Any) -> Any:

@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from sims.world.types import CameraIntrinsics, Observation, StepResult
+from sims.world.config import WheelConfig
+from sims.world.types import Action, CameraIntrinsics, Observation, StepResult
 
 __all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
-           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refines_pair", "step_floors"]
+           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refines_pair", "step_floors", "wheel_travel"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
@@ -141,6 +142,25 @@ def integrated_gyro_yaw(step: StepResult, bias: float = 0.0) -> float | None:
     return float(np.sum(0.5 * (gz[1:] + gz[:-1]) * np.diff(t)) - bias * (t[-1] - t[0]))
 
 
+def wheel_travel(step: StepResult, wheel: WheelConfig | None = None) -> tuple[float, float] | None:
+    """The length (m) of the step's translation and its std (m) as its wheel reading measured
+    it (`vo_model.refine.travel_from_wheels`, with the mean over-report and the spread of slip
+    and calibration of `wheel`, default `WheelConfig()`), for a FORWARD step without a
+    collision; None for any other step (a turn in place rolls the wheels against each other
+    while the body slips sideways; blocked wheels keep turning) or without a finite reading."""
+    from vo_model.refine import travel_from_wheels
+
+    reading = step.wheel
+    if step.action is not Action.FORWARD or step.collided or reading is None:
+        return None
+    d = float(reading.distance)
+    if not (np.isfinite(d) and d >= 0.0):
+        return None
+    w = wheel if wheel is not None else WheelConfig()
+    spread = float(np.hypot(w.slip_std, w.calibration_std)) if w.noise_enabled else 0.0
+    return travel_from_wheels(d, bias=w.slip_bias if w.noise_enabled else 0.0, rel_std=spread)
+
+
 @dataclass
 class RefinedStep:
     """One step's refinement: `increment` and `cov` when `ok` (else the VOT's are to be used),
@@ -182,14 +202,17 @@ class StepRefiner:
         return refines_pair(modalities, self.rgb_only)
 
     def refine(self, step: StepResult, prev_obs: Observation, modalities: tuple[str, ...],
-               vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> RefinedStep:
+               vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None,
+               travel: tuple[float, float] | None = None) -> RefinedStep:
         """Align frame t (`prev_obs`) to frame t+1 (`step.obs`) using the image `modalities` the
-        VOT saw, from the VOT's translation and `gyro_yaw` (rad; None: the VOT's yaw). Aligns
-        whatever pair it is given; `FusedLocalizer` asks `applies` first."""
-        return self.refine_frames(prev_obs, step.obs, modalities, vo_mean, vo_cov, gyro_yaw)
+        VOT saw, from the VOT's translation and `gyro_yaw` (rad; None: the VOT's yaw), with the
+        wheels' `travel` (`wheel_travel`; None: none). Aligns whatever pair it is given;
+        `FusedLocalizer` asks `applies` first."""
+        return self.refine_frames(prev_obs, step.obs, modalities, vo_mean, vo_cov, gyro_yaw, travel)
 
     def refine_frames(self, frame_t: Any, frame_t1: Any, modalities: tuple[str, ...],
-                      vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None) -> RefinedStep:
+                      vo_mean: np.ndarray, vo_cov: np.ndarray, gyro_yaw: float | None,
+                      travel: tuple[float, float] | None = None) -> RefinedStep:
         """`refine` on two frames with `.rgb` and `.depth` (an `Observation`, a
         `vo_model.refine.RGBDFrame`), of which the `modalities` are used."""
         from vo_model.refine import RGBDFrame, start_guess
@@ -198,7 +221,7 @@ class StepRefiner:
         frames = [RGBDFrame(rgb=o.rgb if "rgb" in modalities else None,
                             depth=o.depth if "depth" in modalities else None) for o in (frame_t, frame_t1)]
         self.attempts += 1
-        r = self._refiner.refine(frames[0], frames[1], guess, guess_cov)
+        r = self._refiner.refine(frames[0], frames[1], guess, guess_cov, travel)
         ok = bool(r.ok) and bool(np.all(np.isfinite(r.increment))) and bool(np.all(np.isfinite(r.cov)))
         self.accepted += int(ok)
         cov = np.asarray(r.cov, float)

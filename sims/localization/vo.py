@@ -22,7 +22,7 @@ import numpy as np
 from fusion import EstimatorConfig, se2
 from sims.localization.base import IntegratingLocalizer, as_pose
 from sims.localization.compass import CompassHeading, CompassUse
-from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw
+from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw, wheel_travel
 from sims.localization.wheel_imu import WheelImuLocalizer
 from sims.world.types import Observation, StepResult
 from vo_model.manhattan import CompassReading, ManhattanCompass
@@ -158,7 +158,8 @@ class FusedLocalizer(WheelImuLocalizer):
                  front_end: VoFrontEnd | None = None,
                  vo_inflation: tuple[float, float, float] | None = None,
                  refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
-                 compass: ManhattanCompass | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS) -> None:
+                 compass: ManhattanCompass | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS,
+                 refine_travel: bool = False) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
         `depth_start` (opt-in): on an RGB-D step the refiner aligns, the VOT that starts the
         alignment sees depth alone (RGB goes into the alignment), on 51 tokens against 101 (about
@@ -174,9 +175,14 @@ class FusedLocalizer(WheelImuLocalizer):
         step `compass_use` says (`CompassUse`; ALWAYS: every step with a fresh RGB frame;
         NO_DEPTH: those without depth) is read by it and, once `CompassHeading` has learnt the
         scene's axes in the start frame, fused as an absolute heading (source "compass"), after
-        the step's other readings."""
-        if not isinstance(depth_start, bool):
-            raise TypeError(f"depth_start must be a bool, got {depth_start!r}")
+        the step's other readings.
+        `refine_travel`: give the alignment of each FORWARD step without a collision the length
+        of the translation the wheels measured (`sims.localization.refined.wheel_travel`), which
+        accepts a result the VOT's start is too far from and picks among a striped wall's sideways
+        aliases (`vo_model.refine.RefineParams`, travel_chi2)."""
+        for name, flag in (("depth_start", depth_start), ("refine_travel", refine_travel)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{name} must be a bool, got {flag!r}")
         inflation = np.ones(3) if vo_inflation is None else np.asarray(vo_inflation, dtype=float)
         if inflation.shape != (3,) or not np.all(np.isfinite(inflation)) or np.any(inflation <= 0.0):
             raise ValueError(f"vo_inflation must be three positive variance factors (x, y, yaw), got {vo_inflation!r}")
@@ -185,6 +191,7 @@ class FusedLocalizer(WheelImuLocalizer):
         self.front_end = front_end if front_end is not None else VoFrontEnd(checkpoint)  # loads the VOT
         self.refiner = refiner
         self.depth_start = depth_start
+        self.refine_travel = refine_travel
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
         self.last_refined_lag = 0  # steps back the step of last_refined lies (background: 1)
@@ -226,8 +233,12 @@ class FusedLocalizer(WheelImuLocalizer):
         if self.refiner is None or not self.refiner.applies(self.front_end.last_modalities):
             return None
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
-        r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw)
+        r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw,
+                                self._travel(step))
         return self._took(r, step, lag=0)
+
+    def _travel(self, step: StepResult) -> tuple[float, float] | None:
+        return wheel_travel(step) if self.refine_travel else None
 
     def _took(self, r: RefinedStep, step: StepResult, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
         self.last_refined, self.last_refined_lag, self.last_refined_step = r, lag, step
@@ -244,7 +255,7 @@ class FusedLocalizer(WheelImuLocalizer):
                 depth_only: bool) -> None:
         mods = self.front_end.last_modalities
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
-        self.refiner.submit(step, prev_obs, mods, vo[0], vo[1], gyro_yaw)
+        self.refiner.submit(step, prev_obs, mods, vo[0], vo[1], gyro_yaw, self._travel(step))
         self._pending = (step, prev_obs, vo, depth_only, mods)
 
     def _fuse_pending(self) -> None:

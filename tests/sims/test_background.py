@@ -132,3 +132,101 @@ def test_refine_background_needs_the_refinement():
         LocalizerSpec(LocalizationMode.VO, refine_background=True)
     with pytest.raises(TypeError, match="refine_background must be a bool"):
         LocalizerSpec(LocalizationMode.FUSED, refine_background="yes")
+
+
+class _Spy:
+    """A refiner that records the travel each alignment was given and returns the inline one's."""
+
+    background = False
+
+    def __init__(self, inner):
+        self.inner, self.travels = inner, []
+
+    def applies(self, modalities):
+        return self.inner.applies(modalities)
+
+    def refine(self, step, prev_obs, modalities, vo_mean, vo_cov, gyro_yaw, travel=None):
+        self.travels.append((step.action, travel))
+        return self.inner.refine(step, prev_obs, modalities, vo_mean, vo_cov, gyro_yaw, travel)
+
+
+def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_background(env, checkpoint):
+    """With refine_travel, each FORWARD step's alignment without a collision gets `wheel_travel`
+    of its wheel reading (turns and blocked steps get none); the background alignments are the
+    inline ones bit for bit."""
+    from sims.localization.background import BackgroundRefiner
+    from sims.localization.refined import StepRefiner, wheel_travel
+    from sims.localization.vo import FusedLocalizer, VoFrontEnd
+    from sims.localization.wheel_imu import estimator_config_for
+
+    # The episode of the `steps` fixture starts against a wall (every step there collides): this
+    # one (seed 5) drives freely on 6 of its 7 forward steps.
+    ep = episode_list(Split.VAL, 1, seed=5)[0]
+    obs, seq = env.reset(ep), []
+    for a in [Action.FORWARD, Action.FORWARD, Action.LEFT, Action.FORWARD, Action.RIGHT,
+              Action.FORWARD, Action.FORWARD, Action.RIGHT, Action.FORWARD, Action.LEFT]:
+        step = env.step(a)
+        seq.append((step, obs))
+        obs = step.obs
+
+    def make(refiner):
+        return FusedLocalizer(estimator_config=estimator_config_for(env.config, "ekf"), front_end=VoFrontEnd(checkpoint),
+                              refiner=refiner, accel=True, refine_travel=True)
+
+    spy = _Spy(StepRefiner(env.camera))
+    inline = make(spy)
+    bg_refiner = BackgroundRefiner(env.camera)
+    bg = make(bg_refiner)
+    try:
+        inline.reset(ep.goal)
+        bg.reset(ep.goal)
+        aligned = []
+        for step, prev in seq:
+            inline.update(step, prev)
+            aligned.append(inline.last_refined)
+            bg.update(step, prev)
+            if bg.last_refined is not None:
+                np.testing.assert_array_equal(bg.last_refined.increment, aligned[-2].increment)
+        bg.flush()
+        np.testing.assert_array_equal(bg.pose(), inline.pose())
+    finally:
+        bg_refiner.close()
+    assert [a for a, _ in spy.travels] == [s.action for s, _ in seq]
+    for (action, travel), (step, _) in zip(spy.travels, seq):
+        if action is Action.FORWARD and not step.collided:
+            length, std = travel
+            assert travel == wheel_travel(step)
+            assert length == pytest.approx(step.wheel.distance / 1.01) and 0.005 < std < 0.012
+            assert abs(length - np.hypot(*step.true_delta[:2])) < 4 * std
+        else:
+            assert travel is None
+    assert sum(t is not None for _, t in spy.travels) == 6
+    with pytest.raises(TypeError, match="refine_travel must be a bool"):
+        FusedLocalizer(front_end=VoFrontEnd(checkpoint), refine_travel="yes")
+    with pytest.raises(ValueError, match="refine_travel needs the refinement"):
+        LocalizerSpec(LocalizationMode.FUSED, refine=False, refine_travel=True)
+
+
+def test_wheel_travel_is_the_worlds_wheel_model():
+    from dataclasses import replace
+
+    from sims.localization.refined import wheel_travel
+    from sims.world.config import WheelConfig
+    from sims.world.types import WheelReading
+    from vo_model.refine import WHEEL_TRAVEL_BIAS, WHEEL_TRAVEL_REL_STD
+
+    w = WheelConfig()
+    assert WHEEL_TRAVEL_BIAS == w.slip_bias
+    assert WHEEL_TRAVEL_REL_STD == pytest.approx(np.hypot(w.slip_std, w.calibration_std))
+
+    class Step:
+        action, collided, wheel = Action.FORWARD, False, WheelReading(0.0, 1.0, 0.303, 0.01)
+
+    length, std = wheel_travel(Step)
+    assert length == pytest.approx(0.3) and std == pytest.approx(0.3 * np.hypot(0.02, 0.02) + 0.001)
+    exact = wheel_travel(Step, replace(w, noise_enabled=False))
+    assert exact == pytest.approx((0.303, 0.001))
+    Step.collided = True
+    assert wheel_travel(Step) is None
+    Step.collided, Step.action = False, Action.LEFT
+    assert wheel_travel(Step) is None

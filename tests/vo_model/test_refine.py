@@ -356,6 +356,66 @@ def test_restarts_find_the_stripe_the_robot_really_moved_by(k):
         assert math.sqrt(r.cov[1, 1]) > 0.02
 
 
+def test_the_wheels_travel_picks_the_stripe_the_robot_really_moved_by(k):
+    # The striped wall of the test above, with the images' own switch turned off: the result
+    # stays a stripe (8 cm) off, where the translation is 26.2 cm long against the true 25. A
+    # travel of 25 +- 0.3 cm picks the true stripe among the restarts' minima; a travel that
+    # agrees with the result leaves it alone.
+    inc = (0.25, 0.0, 0.0)
+    f0, f1 = pair((0.0, 0.0, 0.0), inc, k, room=(-2.0, 1.0, -1.6, 1.9, 2.5), stripes=(0.08, 0.3))
+    cov = np.diag([0.02 ** 2, 0.05 ** 2, 0.005 ** 2])
+    guess = np.array([0.25, 0.06, 0.0])
+    refiner = RGBDRefiner(k, RefineParams(restart_switch=math.inf))
+    alias = refiner.refine(f0, f1, guess, cov)
+    assert alias.ok and abs(alias.increment[1] - 0.08) < 0.005 and alias.diagnostics["restart_rivals"] >= 1
+    r = refiner.refine(f0, f1, guess, cov, travel=(0.25, 0.003))
+    assert r.ok and r.diagnostics["travel_switched"] == 1.0, r.diagnostics
+    dt, dyaw = _err(r.increment, inc)
+    assert dt < 0.003 and dyaw < 0.05, (dt, dyaw)
+    assert r.diagnostics["travel_chi2"] < 1.0
+    length = math.hypot(*alias.increment[:2])
+    kept = refiner.refine(f0, f1, guess, cov, travel=(length, 0.003))
+    assert kept.ok and "travel_switched" not in kept.diagnostics
+    np.testing.assert_array_equal(kept.increment, alias.increment)
+    # Without restarts there is no rival to take: a result 4 stds off the travel is refused.
+    alone = RGBDRefiner(k, RefineParams(restarts=())).refine(f0, f1, guess, cov, travel=(0.25, 0.003))
+    assert not alone.ok and alone.reason == "travel disagrees" and alone.diagnostics["travel_chi2"] > 16.0
+
+
+def test_the_wheels_travel_overrules_the_correction_check_where_it_agrees(k):
+    # A side slip of 15 cm that the start (sure of itself to 2 cm) does not know: the alignment
+    # finds it, and the check refuses a correction that large. The wheels' travel of the true
+    # length lets it pass; a travel of the start's length does not.
+    inc = (0.25, -0.15, math.radians(-2.0))
+    f0, f1 = pair((0.0, 0.3, -0.5), inc, k)
+    guess = np.array([0.25, 0.0, inc[2]])
+    cov = np.diag([0.02 ** 2, 0.02 ** 2, 0.005 ** 2])
+    refiner = RGBDRefiner(k)
+    r = refiner.refine(f0, f1, guess, cov)
+    assert not r.ok and r.reason == "correction too large"
+    dt, _ = _err(r.increment, inc)
+    assert dt < 0.005, r.increment
+    ok = refiner.refine(f0, f1, guess, cov, travel=(math.hypot(*inc[:2]), 0.008))
+    assert ok.ok and ok.diagnostics["travel_overruled"] == 1.0
+    np.testing.assert_array_equal(ok.increment, r.increment)
+    no = refiner.refine(f0, f1, guess, cov, travel=(0.25, 0.008))
+    assert not no.ok and no.reason == "correction too large" and no.diagnostics["travel_chi2"] > 9.0
+
+
+def test_travel_from_wheels_removes_the_mean_over_report():
+    from vo_model.refine import WHEEL_TRAVEL_REL_STD, travel_from_wheels
+
+    d, s = travel_from_wheels(0.2525)
+    assert d == pytest.approx(0.25) and s == pytest.approx(0.25 * math.hypot(0.02, 0.02) + 0.001)
+    assert WHEEL_TRAVEL_REL_STD == pytest.approx(0.028284, abs=1e-6)
+    assert travel_from_wheels(0.3, bias=0.0, rel_std=0.0, floor=0.002) == (0.3, 0.002)
+    for bad in (-0.1, math.nan):
+        with pytest.raises(ValueError, match="distance"):
+            travel_from_wheels(bad)
+    with pytest.raises(ValueError, match="floor"):
+        travel_from_wheels(0.25, floor=0.0)
+
+
 def test_restarts_leave_a_textured_room_alone(k):
     # Nothing along the sideways axis competes with the true motion in a textured room: the
     # restarts end at it or at costlier places, and the result is the one without them.
@@ -389,6 +449,13 @@ def test_bad_inputs_name_the_argument(refiner, k):
         refiner.refine(f0, f1, (0.25, 0.0))
     with pytest.raises(ValueError, match="guess_cov"):
         refiner.refine(f0, f1, (0.25, 0.0, 0.0), -np.eye(3))
+    for travel in ((0.25,), (0.25, 0.0), (-0.1, 0.01), (math.inf, 0.01)):
+        with pytest.raises(ValueError, match="travel"):
+            refiner.refine(f0, f1, (0.25, 0.0, 0.0), travel=travel)
+    with pytest.raises(ValueError, match="params.restart_reasons"):
+        RefineParams(restart_reasons=("too dark",))
+    with pytest.raises(ValueError, match="params.travel_window"):
+        RefineParams(travel_window=-1.0)
     with pytest.raises(ValueError, match="params.max_depth"):
         RefineParams(max_depth=12.0)
     with pytest.raises(ValueError, match="params.min_gradient"):
