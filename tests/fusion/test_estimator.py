@@ -100,9 +100,12 @@ def test_goal_in_body_frame_and_its_covariance():
 
 
 # -- consistency (Monte Carlo) --------------------------------------------------------------------
-@pytest.mark.parametrize("backend,runs", [("ekf", 50), ("isam2", 20), ("fixed_lag", 20)])
-def test_nees_and_nis_inside_chi2_bands(backend, runs):
-    steps = 200
+# The smoothers run 100 steps (a GPS fix every 10), the EKF 200. At 100 steps, seed bases 1000-5000:
+# 4 of 5 pass each smoother (base 4000's GPS NIS mean lands just above its 95 % band); with the VO
+# covariance told 0.5x or 2x its true value both smoothers fail, and iSAM2 with 0.7x or 1.4x too
+# (seed base 1000, as at 200 steps; iSAM2's 200 steps cost about 5x its 100).
+@pytest.mark.parametrize("backend,runs,steps", [("ekf", 50, 200), ("isam2", 20, 100), ("fixed_lag", 20, 100)])
+def test_nees_and_nis_inside_chi2_bands(backend, runs, steps):
     nees = np.zeros((runs, steps))
     nis_odo, nis_gps = [], []
     for r in range(runs):
