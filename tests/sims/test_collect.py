@@ -236,13 +236,14 @@ def test_bad_arguments_exit_2(argv, tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-def test_command_line_help_and_error_codes(tmp_path):
+def test_command_line_help_and_error_codes(tmp_path, capsys):
     done = subprocess.run([sys.executable, "-m", "sims.collect", "--help"], capture_output=True, text=True)
     assert done.returncode == 0 and "--shard-size" in done.stdout and "resumes" in done.stdout
+    # The error case in this process (the entry point itself is the --help run above).
     (tmp_path / "file").write_text("")
-    done = subprocess.run([sys.executable, "-m", "sims.collect", "--split", "val", "--samples", "2",
-                           "--out", str(tmp_path / "file")], capture_output=True, text=True)
-    assert done.returncode == 2 and "not a directory" in done.stderr
+    with pytest.raises(SystemExit) as err:
+        main(["--split", "val", "--samples", "2", "--out", str(tmp_path / "file")])
+    assert err.value.code == 2 and "not a directory" in capsys.readouterr().err
 
 
 def test_follower_reaches_the_goal():
