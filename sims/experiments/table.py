@@ -271,7 +271,9 @@ def format_markdown(summaries: list[dict], settings: dict) -> str:
                 "dropped the `+compass` row is what `sims/run.py` runs)."
                 if any("+compass" in s["row"] for s in summaries) else "")
              + (" `+bg`: the alignment in a child process while the robot acts, each step's result "
-                "fused at the next step (one step late)." if any("+bg" in s["row"] for s in summaries) else ""), "",
+                "fused at the next step (one step late)." if any("+bg" in s["row"] for s in summaries) else "")
+             + (" `+travel`: the alignment of each FORWARD step without a collision also gets the length of "
+                "the translation the wheels measured." if any("+travel" in s["row"] for s in summaries) else ""), "",
              head, "|---|---:|" + "---:|" * len(COLUMNS)]
     for s in summaries:
         cells = " | ".join(f"{s[k]:.3f}" if k in ("success", "spl", "soft_spl") else f"{s[k]:.2f}" for k, _ in COLUMNS)
