@@ -86,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "stamps (one step late; the estimator replays it in order): the step then costs "
                          "about the plain VOT's on two cores (bench_episode 1.44x the oracle episode "
                          "against 2.15x), with the same navigation on 100 val episodes")
+    ap.add_argument("--refine-travel", action="store_true",
+                    help="fused: give the alignment of each FORWARD step without a collision the length of the "
+                         "translation the wheels measured, which passes a correction the VOT's start is too far "
+                         "from and picks among a striped wall's sideways aliases (test pairs: FORWARD 0.23 cm "
+                         "against 0.31; in the loop no gain on 100 val episodes, hence opt-in)")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
@@ -133,6 +138,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
+    if args.refine_travel and (args.no_refine or LocalizationMode.FUSED not in modes):
+        ap.error("--refine-travel needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_inline and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-inline needs fused among --localization, with the refinement (no --no-refine)")
     if args.compass == CompassUse.ALWAYS.value and LocalizationMode.FUSED not in modes:
@@ -218,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
                                            refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED,
                                            refine_background=(not args.refine_inline and not args.no_refine
                                                               and mode is LocalizationMode.FUSED),
+                                           refine_travel=(args.refine_travel and not args.no_refine
+                                                          and mode is LocalizationMode.FUSED),
                                            compass=args.compass if mode is LocalizationMode.FUSED else CompassUse.OFF),
                          faults, config, max_steps=args.max_steps)
              for mode in args.modes for ep in episodes]

@@ -155,6 +155,7 @@ def test_compass_fuses_headings_without_depth_by_default(tmp_path):
                                   ["--refine-rgb-only", "--no-refine"], ["--refine-rgb-only", "--localization", "vo"],
                                   ["--refine-depth-start", "--no-refine"], ["--compass", "always", "--localization", "vo"],
                                   ["--refine-inline", "--no-refine"], ["--refine-inline", "--localization", "vo"],
+                                  ["--refine-travel", "--no-refine"], ["--refine-travel", "--localization", "vo"],
                                   ["--compass", "sometimes"]])
 def test_bad_arguments_exit_2(args, tmp_path, capsys, monkeypatch):
     """In this process (the script's entry point is run once below): each argument set is an
@@ -167,6 +168,23 @@ def test_bad_arguments_exit_2(args, tmp_path, capsys, monkeypatch):
         run_cli.main([*args, "--out", str(tmp_path)])
     assert err.value.code == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_refine_travel_reaches_the_fused_episodes_only(tmp_path, monkeypatch):
+    """--refine-travel sets LocalizerSpec.refine_travel on the fused episodes (not on the others);
+    without it no episode has it."""
+    seen = {}
+
+    def capture(tasks, *a, **k):
+        seen[len(seen)] = [(t.localizer.mode.value, t.localizer.refine_travel) for t in tasks]
+        raise SystemExit(0)
+
+    monkeypatch.setattr(run_cli, "run_tasks", capture)
+    for extra in (["--refine-travel"], []):
+        with pytest.raises(SystemExit):
+            run_cli.main(["--episodes", "1", "--localization", "oracle", "fused", *extra, "--out", str(tmp_path)])
+    assert seen[0] == [("oracle", False), ("fused", True)]
+    assert seen[1] == [("oracle", False), ("fused", False)]
 
 
 def test_bad_arguments_exit_2_from_the_script(tmp_path):
