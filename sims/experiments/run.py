@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fused: give the alignment of each FORWARD step without a collision the length of the "
                          "translation the wheels measured, which passes a correction the VOT's start is too far "
                          "from and picks among a striped wall's sideways aliases (test pairs: FORWARD 0.23 cm "
-                         "against 0.31; in the loop no gain on 100 val episodes, hence opt-in)")
+                         "against 0.30; in the loop no gain on 100 val episodes, hence opt-in)")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
