@@ -538,8 +538,10 @@ class RefineParams:
     the same, differ in the length of the translation); a result that is a mixture of ties is
     kept (see `RGBDRefiner._restart`). What then still disagrees with the travel by more than
     `travel_reject_chi2` fails the check ("travel disagrees"): on the train pairs such results
-    were centimetres off under a covariance of millimetres. Decided on the train pairs: with the
-    wheels, FORWARD MAE and fails fell on the 2000 of seed 1 and did not change on the 600 of
+    were centimetres off under a covariance of millimetres. Decided on the train pairs at 341x192
+    by a per-pair simulation of the rules over every minimum the restarts found: on the 2000 of
+    seed 1, RGB-D FORWARD used MAE 0.18 / 0.34 -> 0.13 / 0.21 cm and 11 -> 1 pairs more than
+    10 cm off on an axis (before the "travel disagrees" rule); nothing changed on the 600 of
     seed 0.
     RGB only always uses the planar Gauss-Newton, on frame t's pixels below the horizon placed on
     the floor plane up to `floor_prior_max_depth` m away. `point_stride`: pixel stride of frame t's
