@@ -696,6 +696,13 @@ class RefineResult:
     diagnostics: dict[str, float] = field(default_factory=dict)
 
 
+def _correction(inc: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """`inc` minus the guess `g`, the yaw wrapped to (-pi, pi]."""
+    corr = np.asarray(inc, dtype=float) - g
+    corr[2] = se2.wrap_angle(float(corr[2]))
+    return corr
+
+
 def _travel_chi2(inc: np.ndarray, travel: tuple[float, float]) -> float:
     """Squared error, in stds, of the length of the increment's translation against `travel`."""
     return float(((math.hypot(float(inc[0]), float(inc[1])) - travel[0]) / travel[1]) ** 2)
@@ -913,8 +920,7 @@ class RGBDRefiner:
             "dz": planar["dz"], "tilt_deg": math.degrees(planar["tilt"]),
             "aligned": float(bool(aligned)), "planar_fallback": 0.0,
         }
-        corr = inc - g
-        corr[2] = se2.wrap_angle(float(corr[2]))
+        corr = _correction(inc, g)
         if gcov is not None:
             diag["correction_chi2"] = float(corr @ np.linalg.solve(gcov + cov, corr))
         if travel is not None:
@@ -1027,8 +1033,7 @@ class RGBDRefiner:
             return result
 
         def score(r: RefineResult) -> float:
-            corr = r.increment - g
-            corr[2] = se2.wrap_angle(float(corr[2]))
+            corr = _correction(r.increment, g)
             prior = float(corr @ np.linalg.solve(gcov + r.cov, corr)) if gcov is not None else 0.0
             return prior + _travel_chi2(r.increment, travel)
 
