@@ -144,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--accel", action="store_true", help="also fuse the accelerometer")
     ap.add_argument("--refine-background", action="store_true",
                     help="fused: the refinement in a child process, each step's alignment fused one step late")
+    ap.add_argument("--refine-travel", action="store_true",
+                    help="fused: give each FORWARD step's alignment the length of the translation the "
+                         "wheels measured (sims.localization.refined.wheel_travel)")
     ap.add_argument("--refine-floors", nargs="?", const="global", default="none",
                     choices=["none", "global", "depth_fit"],
                     help="fused: the refinement's covariance with the loop's floors: global "
@@ -191,9 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--refine-floors needs --mode fused with the refinement")
     if args.refine_background and (mode is not LocalizationMode.FUSED or args.no_refine):
         ap.error("--refine-background needs --mode fused with the refinement")
+    if args.refine_travel and (mode is not LocalizationMode.FUSED or args.no_refine):
+        ap.error("--refine-travel needs --mode fused with the refinement")
     spec = LocalizerSpec(mode, args.backend, args.checkpoint, refine=not args.no_refine,
                          accel=args.accel, refine_floors=args.refine_floors,
-                         refine_background=args.refine_background)
+                         refine_background=args.refine_background, refine_travel=args.refine_travel)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     tasks = [EpisodeTask(ep, spec, sim_config=SimConfig(), max_steps=args.max_steps) for ep in episodes]
     results = run_tasks(tasks, args)  # in episode order, so the figures do not depend on timing
@@ -202,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     report = consistency(runs)
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
             + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors]
-            + ("+bg" if spec.refine_background else ""))
+            + ("+bg" if spec.refine_background else "") + ("+travel" if spec.refine_travel else ""))
     report = {"localization": name, "backend": args.backend, "split": args.split, "seed": args.seed,
               "success": float(np.mean(success)), **report}
     out = Path(args.out)

@@ -133,15 +133,16 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
                    estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
                    refiner: Any | None = None, accel: bool = False, depth_start: bool = False,
                    compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS,
-                   refine_travel: bool = False) -> Localizer:
+                   refine_travel: bool = False, wheel_config: Any | None = None) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (a `StepRefiner` or a
     `sims.localization.background.BackgroundRefiner`; None: no refinement), `accel`
     (fuse the accelerometer and zero-velocity updates) by WHEEL_IMU and FUSED, `depth_start` by
     FUSED with a refiner, `compass` (a `vo_model.manhattan.ManhattanCompass`; None: no compass)
-    and `compass_use` (on which steps it is read) and `refine_travel` (the wheels' travel for the
-    alignment) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
+    and `compass_use` (on which steps it is read), `refine_travel` (the wheels' travel for the
+    alignment) and `wheel_config` (the wheels' noise that travel's std comes from, a
+    `sims.world.config.WheelConfig`; None: its defaults) by FUSED (`sims.localization.vo.FusedLocalizer`)."""
     if not isinstance(mode, LocalizationMode):
         raise ValueError(f"mode must be a LocalizationMode, got {mode!r}")
     if mode is LocalizationMode.ORACLE:
@@ -154,7 +155,7 @@ def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike]
         return VoLocalizer(front_end=front_end)
     return FusedLocalizer(estimator_config=estimator_config, front_end=front_end, refiner=refiner, accel=accel,
                           depth_start=depth_start, compass=compass, compass_use=compass_use,
-                          refine_travel=refine_travel)
+                          refine_travel=refine_travel, wheel_config=wheel_config)
 
 
 def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
@@ -167,7 +168,7 @@ def build_localizer(spec: LocalizerSpec, env: Any) -> Localizer:
                           front_end=cached_front_end(spec.checkpoint) if spec.uses_vo else None,
                           refiner=_refiner(spec, env.camera) if spec.refines else None, accel=spec.accel, depth_start=spec.refine_depth_start,
                           compass=_compass(env.camera) if spec.uses_compass else None, compass_use=spec.compass,
-                          refine_travel=spec.refine_travel)
+                          refine_travel=spec.refine_travel, wheel_config=env.config.wheel)
 
 
 def _refiner(spec: LocalizerSpec, camera: Any) -> Any:

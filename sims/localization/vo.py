@@ -24,11 +24,14 @@ from sims.localization.base import IntegratingLocalizer, as_pose
 from sims.localization.compass import CompassHeading, CompassUse
 from sims.localization.refined import RefinedStep, StepRefiner, integrated_gyro_yaw, wheel_travel
 from sims.localization.wheel_imu import WheelImuLocalizer
+from sims.world.config import WheelConfig
 from sims.world.types import Observation, StepResult
 from vo_model.manhattan import CompassReading, ManhattanCompass
 from vo_model.memo import FrameMemo
 
 __all__ = ["VoFrontEnd", "VoLocalizer", "FusedLocalizer", "default_checkpoint"]
+
+_TRAVEL_COUNTS = ("given", "overruled", "switched", "refused")
 
 def default_checkpoint() -> Path:
     """The VOT checkpoint shipped with vo_model."""
@@ -159,7 +162,7 @@ class FusedLocalizer(WheelImuLocalizer):
                  vo_inflation: tuple[float, float, float] | None = None,
                  refiner: StepRefiner | None = None, accel: bool = False, depth_start: bool = False,
                  compass: ManhattanCompass | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS,
-                 refine_travel: bool = False) -> None:
+                 refine_travel: bool = False, wheel_config: WheelConfig | None = None) -> None:
         """`accel`: fuse the accelerometer and zero-velocity updates (see WheelImuLocalizer).
         `depth_start` (opt-in): on an RGB-D step the refiner aligns, the VOT that starts the
         alignment sees depth alone (RGB goes into the alignment), on 51 tokens against 101 (about
@@ -179,7 +182,13 @@ class FusedLocalizer(WheelImuLocalizer):
         `refine_travel`: give the alignment of each FORWARD step without a collision the length
         of the translation the wheels measured (`sims.localization.refined.wheel_travel`), which
         accepts a result the VOT's start is too far from and picks among a striped wall's sideways
-        aliases (`vo_model.refine.RefineParams`, travel_chi2)."""
+        aliases (`vo_model.refine.RefineParams`, travel_chi2). `wheel_config`: the wheels'
+        noise the travel's std comes from (the episode's `SimConfig.wheel`; None: `WheelConfig()`).
+        With the travel, `health()["refine"]["travel"]` counts the episode's alignments that got
+        one, and of those the ones it let pass the correction check (overruled), moved to a rival
+        (switched) and refused ("travel disagrees")."""
+        if wheel_config is not None and not isinstance(wheel_config, WheelConfig):
+            raise TypeError(f"wheel_config must be a WheelConfig or None, got {wheel_config!r}")
         for name, flag in (("depth_start", depth_start), ("refine_travel", refine_travel)):
             if not isinstance(flag, bool):
                 raise TypeError(f"{name} must be a bool, got {flag!r}")
@@ -192,12 +201,14 @@ class FusedLocalizer(WheelImuLocalizer):
         self.refiner = refiner
         self.depth_start = depth_start
         self.refine_travel = refine_travel
+        self.wheel_config = wheel_config
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self.last_refined: RefinedStep | None = None
         self.last_refined_lag = 0  # steps back the step of last_refined lies (background: 1)
         self.last_refined_step: StepResult | None = None  # the step last_refined aligned
         self._pending: tuple | None = None
         self._refine_counts = [0, 0]
+        self._travel_counts = dict.fromkeys(_TRAVEL_COUNTS, 0)
         self.compass = compass
         self.compass_use = CompassUse.of(compass_use)
         self._heading = CompassHeading()
@@ -211,6 +222,7 @@ class FusedLocalizer(WheelImuLocalizer):
             self._pending = None
         self.last_refined, self.last_refined_lag, self.last_refined_step = None, 0, None
         self._refine_counts = [0, 0]  # accepted, rejected (failure check) in this episode
+        self._travel_counts = dict.fromkeys(_TRAVEL_COUNTS, 0)
         self._heading.reset()
         self.last_compass = None
         # The start frame is read at the first update (reset has no frame): its heading is the
@@ -224,6 +236,8 @@ class FusedLocalizer(WheelImuLocalizer):
         out = super().health()
         if self.refiner is not None:
             out["refine"] = {"accepted": self._refine_counts[0], "rejected": self._refine_counts[1], "late": 0}
+            if self.refine_travel:
+                out["refine"]["travel"] = dict(self._travel_counts)
         return out
 
     def _refine(self, step: StepResult, prev_obs: Observation, vo: tuple[np.ndarray, np.ndarray]
@@ -238,11 +252,17 @@ class FusedLocalizer(WheelImuLocalizer):
         return self._took(r, step, lag=0)
 
     def _travel(self, step: StepResult) -> tuple[float, float] | None:
-        return wheel_travel(step) if self.refine_travel else None
+        return wheel_travel(step, self.wheel_config) if self.refine_travel else None
 
     def _took(self, r: RefinedStep, step: StepResult, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
         self.last_refined, self.last_refined_lag, self.last_refined_step = r, lag, step
         self._refine_counts[0 if r.ok else 1] += 1
+        if self._travel(step) is not None:  # the alignment had the wheels' travel
+            c = self._travel_counts
+            c["given"] += 1
+            c["overruled"] += int(r.diagnostics.get("travel_overruled", 0.0) > 0.0)
+            c["switched"] += int(r.diagnostics.get("travel_switched", 0.0) > 0.0)
+            c["refused"] += int(r.reason == "travel disagrees")
         return (r.increment, r.cov) if r.ok else None
 
     @property

@@ -189,8 +189,14 @@ def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_back
                 np.testing.assert_array_equal(bg.last_refined.increment, aligned[-2].increment)
         bg.flush()
         np.testing.assert_array_equal(bg.pose(), inline.pose())
+        travel_counts = inline.health()["refine"]["travel"]
+        assert bg.health()["refine"]["travel"] == travel_counts
     finally:
         bg_refiner.close()
+    assert travel_counts["given"] == 6
+    assert travel_counts["overruled"] == sum(r.diagnostics.get("travel_overruled", 0.0) > 0 for r in aligned)
+    assert travel_counts["switched"] == sum(r.diagnostics.get("travel_switched", 0.0) > 0 for r in aligned)
+    assert travel_counts["refused"] == sum(r.reason == "travel disagrees" for r in aligned)
     assert [a for a, _ in spy.travels] == [s.action for s, _ in seq]
     for (action, travel), (step, _) in zip(spy.travels, seq):
         if action is Action.FORWARD and not step.collided:
@@ -205,6 +211,36 @@ def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_back
         FusedLocalizer(front_end=VoFrontEnd(checkpoint), refine_travel="yes")
     with pytest.raises(ValueError, match="refine_travel needs the refinement"):
         LocalizerSpec(LocalizationMode.FUSED, refine=False, refine_travel=True)
+    with pytest.raises(TypeError, match="wheel_config must be a WheelConfig"):
+        FusedLocalizer(front_end=VoFrontEnd(checkpoint), refine_travel=True, wheel_config={"slip_std": 0.0})
+
+
+def test_the_travel_comes_from_the_episodes_wheel_model(checkpoint):
+    """build_localizer hands the environment's own WheelConfig to the fused localizer, so a
+    world with noise-free wheels gives travels of the 1 mm floor's std; without the travel the
+    health report has no travel counts."""
+    from dataclasses import replace
+
+    from sims.localization.factory import build_localizer
+    from sims.world.env import PointNavEnv
+    from sims.world.config import SimConfig
+
+    base = SimConfig()
+    cfg = replace(base, wheel=replace(base.wheel, noise_enabled=False))
+    with PointNavEnv(cfg) as env2:
+        ep = episode_list(Split.VAL, 1, seed=5)[0]
+        env2.reset(ep)
+        spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=checkpoint, refine_travel=True)
+        loc = build_localizer(spec, env2)
+        assert loc.wheel_config == cfg.wheel
+        step = env2.step(Action.FORWARD)
+        assert not step.collided
+        assert loc._travel(step) == pytest.approx((step.wheel.distance, 0.001))
+        loc.reset(ep.goal)
+        assert loc.health()["refine"]["travel"] == {"given": 0, "overruled": 0, "switched": 0, "refused": 0}
+        plain = build_localizer(LocalizerSpec(LocalizationMode.FUSED, checkpoint=checkpoint), env2)
+        plain.reset(ep.goal)
+        assert "travel" not in plain.health()["refine"]
 
 
 def test_wheel_travel_is_the_worlds_wheel_model():

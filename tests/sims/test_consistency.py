@@ -71,6 +71,11 @@ def test_cli_writes_report_and_refuses_bad_arguments(tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             main(argv + ["--out", str(out)])
         assert exc.value.code == 2
+    for argv in (["--mode", "wheel_imu", "--refine-travel"], ["--no-refine", "--refine-travel"]):
+        with pytest.raises(SystemExit) as exc:
+            main(argv + ["--out", str(out)])
+        assert exc.value.code == 2
+        assert "--refine-travel needs --mode fused with the refinement" in capsys.readouterr().err
 
 
 def test_tabulate_writes_the_readme_table(tmp_path, capsys):
