@@ -17,8 +17,9 @@ from tests.sims.test_vo_modes import checkpoint, env  # noqa: E402,F401  (the un
 
 @pytest.fixture(scope="module")
 def steps(env):
-    """A fixed sequence of 10 steps (forward and turns) of a val episode, with the frame before each."""
-    ep = episode_list(Split.VAL, 1, seed=3)[0]
+    """A fixed sequence of 10 steps (forward and turns) of a val episode, with the frame before
+    each; the robot drives freely on 6 of its 7 forward steps (one is blocked)."""
+    ep = episode_list(Split.VAL, 1, seed=5)[0]
     obs = env.reset(ep)
     out = []
     for a in [Action.FORWARD, Action.FORWARD, Action.LEFT, Action.FORWARD, Action.RIGHT,
@@ -150,7 +151,7 @@ class _Spy:
         return self.inner.refine(step, prev_obs, modalities, vo_mean, vo_cov, gyro_yaw, travel)
 
 
-def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_background(env, checkpoint):
+def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_background(env, checkpoint, steps):
     """With refine_travel, each FORWARD step's alignment without a collision gets `wheel_travel`
     of its wheel reading (turns and blocked steps get none); the background alignments are the
     inline ones bit for bit."""
@@ -159,15 +160,7 @@ def test_the_wheels_travel_reaches_each_forward_alignment_inline_and_in_the_back
     from sims.localization.vo import FusedLocalizer, VoFrontEnd
     from sims.localization.wheel_imu import estimator_config_for
 
-    # The episode of the `steps` fixture starts against a wall (every step there collides): this
-    # one (seed 5) drives freely on 6 of its 7 forward steps.
-    ep = episode_list(Split.VAL, 1, seed=5)[0]
-    obs, seq = env.reset(ep), []
-    for a in [Action.FORWARD, Action.FORWARD, Action.LEFT, Action.FORWARD, Action.RIGHT,
-              Action.FORWARD, Action.FORWARD, Action.RIGHT, Action.FORWARD, Action.LEFT]:
-        step = env.step(a)
-        seq.append((step, obs))
-        obs = step.obs
+    ep, seq = steps
 
     def make(refiner):
         return FusedLocalizer(estimator_config=estimator_config_for(env.config, "ekf"), front_end=VoFrontEnd(checkpoint),
