@@ -190,12 +190,11 @@ def main(argv: list[str] | None = None) -> int:
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
 
-    if args.refine_floors != "none" and (mode is not LocalizationMode.FUSED or args.no_refine):
-        ap.error("--refine-floors needs --mode fused with the refinement")
-    if args.refine_background and (mode is not LocalizationMode.FUSED or args.no_refine):
-        ap.error("--refine-background needs --mode fused with the refinement")
-    if args.refine_travel and (mode is not LocalizationMode.FUSED or args.no_refine):
-        ap.error("--refine-travel needs --mode fused with the refinement")
+    if mode is not LocalizationMode.FUSED or args.no_refine:
+        for flag, given in (("--refine-floors", args.refine_floors != "none"),
+                            ("--refine-background", args.refine_background), ("--refine-travel", args.refine_travel)):
+            if given:
+                ap.error(f"{flag} needs --mode fused with the refinement")
     spec = LocalizerSpec(mode, args.backend, args.checkpoint, refine=not args.no_refine,
                          accel=args.accel, refine_floors=args.refine_floors,
                          refine_background=args.refine_background, refine_travel=args.refine_travel)
