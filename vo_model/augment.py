@@ -5,17 +5,24 @@
 - Horizontal mirror: flipping the images left-right mirrors the world about the x-z plane:
   y -> -y, yaw -> -yaw, LEFT <-> RIGHT; a covariance transforms as M C M, M = diag(1, -1, -1).
 All functions return new tensors and leave their inputs unchanged.
+
+A mirror is exact for the geometry but not for the robot: it mirrors the actuation noise too. Where
+that noise is asymmetric (this robot's FORWARD step drifts right, mean dy -1.8 cm, and yaws left,
++0.8 deg), a model trained on mirrored FORWARD steps learns the symmetric average, and its estimate
+is biased wherever the images leave the drift open (MirrorMode.TURNS keeps FORWARD unmirrored).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from enum import Enum
 
 import torch
 
 from . import se2_torch
 
-__all__ = ["swap_pairs", "mirror", "mirror_increment", "OPPOSITE_ACTION"]
+__all__ = ["swap_pairs", "mirror", "mirror_increment", "mirror_mask", "MirrorMode",
+           "OPPOSITE_ACTION"]
 
 # STOP and FORWARD map to themselves, LEFT <-> RIGHT.
 OPPOSITE_ACTION = torch.tensor([0, 1, 3, 2])
@@ -72,6 +79,26 @@ def mirror(batch: Mapping[str, torch.Tensor], mask: torch.Tensor) -> dict[str, t
         else:
             out[key] = v
     return out
+
+
+class MirrorMode(str, Enum):
+    """Which samples the training's horizontal mirror may flip."""
+
+    ALL = "all"  # every action
+    TURNS = "turns"  # LEFT and RIGHT only: FORWARD keeps the robot's own, asymmetric noise
+    NONE = "none"
+
+
+def mirror_mask(draw: torch.Tensor, action: torch.Tensor, mode: MirrorMode) -> torch.Tensor:
+    """The samples to mirror: `draw` (B,) bool, the random half, restricted to what `mode` allows
+    for each sample's `action` (B,) (STOP=0, FORWARD=1, LEFT=2, RIGHT=3)."""
+    mode = MirrorMode(mode)
+    if mode is MirrorMode.NONE:
+        return torch.zeros_like(draw)
+    if mode is MirrorMode.TURNS:
+        a = action.to(draw.device).long()
+        return draw & ((a == 2) | (a == 3))
+    return draw
 
 
 def mirror_increment(mean: torch.Tensor, cov: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

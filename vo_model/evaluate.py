@@ -1,11 +1,12 @@
 """Evaluate a VOT checkpoint: ``python -m vo_model.evaluate --checkpoint PATH --data DIR``.
 
-Per modality subset and per action (FORWARD, LEFT, RIGHT): mean absolute error of dx, dy (cm) and
-dyaw (deg) of the model and of the action prior (the per-action mean motion of the training data,
-stored in the checkpoint, with the per-action std as its covariance), and the calibration of the
-predicted covariance: mean Gaussian NLL (physical units), per-axis fraction of errors within 1 and
-2 sigma (ideal 0.683 / 0.954), the fraction of (dx, dy) errors inside the 1- and 2-sigma ellipse
-(ideal 0.393 / 0.865) and the average NEES (ideal 3).
+Per modality subset and per action (FORWARD, LEFT, RIGHT): mean absolute error of dx, dy (cm)
+and dyaw (deg) and the mean signed error (the bias, which integrating the increments turns into
+drift) of the model, the mean absolute error of the action prior (the per-action mean motion of
+the training data, stored in the checkpoint, with the per-action std as its covariance), and the
+calibration of the predicted covariance: mean Gaussian NLL (physical units), per-axis fraction of
+errors within 1 and 2 sigma (ideal 0.683 / 0.954), the fraction of (dx, dy) errors inside the 1-
+and 2-sigma ellipse (ideal 0.393 / 0.865) and the average NEES (ideal 3).
 """
 
 from __future__ import annotations
@@ -49,9 +50,17 @@ def calibration_metrics(err: np.ndarray, cov: np.ndarray) -> dict[str, Any]:
             "ell2": float((m2 <= 4).mean()), "nees": float(nees.mean())}
 
 
+def _in_cm_deg(v: np.ndarray) -> list[float]:
+    return [100 * float(v[0]), 100 * float(v[1]), math.degrees(float(v[2]))]
+
+
 def _mae(err: np.ndarray) -> list[float]:
-    a = np.abs(err).mean(0)
-    return [100 * float(a[0]), 100 * float(a[1]), math.degrees(float(a[2]))]
+    return _in_cm_deg(np.abs(err).mean(0))
+
+
+def _bias(err: np.ndarray) -> list[float]:
+    """Mean signed error (prediction - truth) of dx, dy (cm) and dyaw (deg)."""
+    return _in_cm_deg(err.mean(0))
 
 
 @torch.no_grad()
@@ -97,7 +106,8 @@ def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | Non
             if not sel.any():
                 continue
             per[ACTION_NAMES[a]] = {
-                "n": int(sel.sum()), "mae": _mae(err[sel]), "prior_mae": _mae(prior_err[sel]),
+                "n": int(sel.sum()), "mae": _mae(err[sel]), "bias": _bias(err[sel]),
+                "prior_mae": _mae(prior_err[sel]),
                 **calibration_metrics(err[sel], cov[sel]),
                 "prior_nll": calibration_metrics(prior_err[sel], prior_cov[sel])["nll"]}
         res["subsets"]["+".join(sub) or NO_IMAGES] = {"per_action": per,
@@ -107,16 +117,18 @@ def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | Non
 
 def markdown_table(res: dict[str, Any]) -> str:
     """The results of `evaluate` as a Markdown table."""
-    lines = ["| modalities | action | n | MAE dx / dy cm, dyaw deg | prior MAE | NLL (prior) | "
-             "1-sigma x/y/yaw | 2-sigma x/y/yaw | ellipse 1/2-sigma | NEES |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| modalities | action | n | MAE dx / dy cm, dyaw deg | bias | prior MAE | "
+             "NLL (prior) | 1-sigma x/y/yaw | 2-sigma x/y/yaw | ellipse 1/2-sigma | NEES |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for sub, r in res["subsets"].items():
         for act, m in r["per_action"].items():
             f1 = "/".join(f"{v:.2f}" for v in m["frac1"])
             f2 = "/".join(f"{v:.2f}" for v in m["frac2"])
+            # Results written before the bias was measured have no "bias".
+            bias = " / ".join(f"{v:+.2f}" for v in m["bias"]) if "bias" in m else "-"
             lines.append(
                 f"| {sub} | {act} | {m['n']} | {' / '.join(f'{v:.2f}' for v in m['mae'])} | "
-                f"{' / '.join(f'{v:.2f}' for v in m['prior_mae'])} | {m['nll']:.2f} "
+                f"{bias} | {' / '.join(f'{v:.2f}' for v in m['prior_mae'])} | {m['nll']:.2f} "
                 f"({m['prior_nll']:.2f}) | {f1} | {f2} | {m['ell1']:.2f} / {m['ell2']:.2f} | "
                 f"{m['nees']:.2f} |")
     i = res["ideal"]

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .augment import mirror, swap_pairs
+from .augment import MirrorMode, mirror, mirror_mask, swap_pairs
 from .checkpoint import checkpoint_paths, load_checkpoint, load_training_state, save_checkpoint
 from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
 from .data import VODataset, pooled_target_stats
@@ -61,13 +61,26 @@ class TrainConfig:
     modality_probs: dict[str, float] = field(default_factory=lambda: dict(PAPER_MODALITY_PROBS))
     vector_prob: float = 0.5  # each vector modality (imu, wheel) of the model is present w.p. this
     invariance: bool = True  # time-swapped turn pairs + inverse-consistency loss
-    mirror: bool = True  # horizontal mirror of half of the samples
+    # Horizontal mirror of half of the samples: of every action ("all"), of turns only ("turns"),
+    # or none. A mirror also mirrors the actuation noise, so "all" trains FORWARD on a noise
+    # distribution symmetric in dy and dyaw, which the robot's is not (see MirrorMode).
+    mirror: MirrorMode | bool = MirrorMode.ALL
     norm_batches: int = 50  # batches that set the input normalisation before training
     time_budget_min: float | None = None
     checkpoint_every_min: float = 5.0  # mid-epoch resumable checkpoints, so a kill loses little
     device: str = "cpu"
     val_batch_size: int = 256
     loss: dict[str, Any] = field(default_factory=lambda: asdict(LossWeights()))
+
+    def __post_init__(self) -> None:
+        # Configs written before the modes were a bool: True mirrored every action.
+        if isinstance(self.mirror, bool):
+            self.mirror = MirrorMode.ALL if self.mirror else MirrorMode.NONE
+        try:
+            self.mirror = MirrorMode(self.mirror)
+        except ValueError:
+            raise ValueError(f"mirror: expected one of {[m.value for m in MirrorMode]}, got "
+                             f"{self.mirror!r}") from None
 
     def weights(self) -> LossWeights:
         d = dict(self.loss)
@@ -296,10 +309,10 @@ def _train_epoch(run: _Run, train_data: TrainData) -> tuple[dict[str, float], in
         rng = np.random.default_rng([tcfg.seed, 1, gstep])
         mods = draw_modalities(rng, run.model.config, tcfg.modality_probs, tcfg.vector_prob)
         batch = train_data.batch(rank_part(perm[s * bsz:(s + 1) * bsz], ctx), device)
-        if tcfg.mirror:
+        if tcfg.mirror is not MirrorMode.NONE:
             # drawn for the whole global batch, so every rank's part is what one process would draw
-            flip = rank_part(rng.random(bsz) < 0.5, ctx)
-            batch = mirror(batch, torch.from_numpy(flip).to(device))
+            flip = torch.from_numpy(rank_part(rng.random(bsz) < 0.5, ctx)).to(device)
+            batch = mirror(batch, mirror_mask(flip, batch["action"], tcfg.mirror))
         lr = lr_at(gstep, run.total_steps, tcfg.lr, tcfg.warmup_frac)
         for g in run.opt.param_groups:
             g["lr"] = lr
@@ -430,7 +443,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="stop cleanly (checkpoint saved, resumable) after MIN minutes of this run")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-invariance", action="store_true", help="no time-swapped pairs / loss")
-    ap.add_argument("--no-mirror", action="store_true")
+    ap.add_argument("--mirror", choices=[m.value for m in MirrorMode],
+                    default=MirrorMode.ALL.value,
+                    help="horizontal mirror augmentation of half of the samples: of every action "
+                         "(all, default), of turns only (turns: FORWARD keeps the robot's asymmetric "
+                         "drift, which a mirror would average away) or none")
+    ap.add_argument("--no-mirror", action="store_true", help="the same as --mirror none")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modality-probs", type=_parse_probs, default=dict(PAPER_MODALITY_PROBS),
                     help="e.g. rgb:0.2,depth:0.3,rgb+depth:0.5")
@@ -508,7 +526,8 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
     tcfg = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
                        weight_decay=args.weight_decay, seed=args.seed,
                        modality_probs=args.modality_probs, invariance=not args.no_invariance,
-                       mirror=not args.no_mirror, time_budget_min=args.time_budget,
+                       mirror=MirrorMode.NONE if args.no_mirror else MirrorMode(args.mirror),
+                       time_budget_min=args.time_budget,
                        device=device, loss=loss)
     if not quiet:
         procs = f", {ctx.world_size} processes ({ctx.backend})" if ctx.enabled else ""
