@@ -61,10 +61,10 @@ class TrainConfig:
     modality_probs: dict[str, float] = field(default_factory=lambda: dict(PAPER_MODALITY_PROBS))
     vector_prob: float = 0.5  # each vector modality (imu, wheel) of the model is present w.p. this
     invariance: bool = True  # time-swapped turn pairs + inverse-consistency loss
-    # Horizontal mirror of half of the samples: of every action ("all"), of turns only ("turns"),
-    # or none. A mirror also mirrors the actuation noise, so "all" trains FORWARD on a noise
-    # distribution symmetric in dy and dyaw, which the robot's is not (see MirrorMode).
-    mirror: MirrorMode | bool = MirrorMode.ALL
+    # Horizontal mirror of half of the samples: of turns only ("turns"), of every action ("all",
+    # the shipped checkpoints' recipe) or none. A mirror also mirrors the actuation noise, so "all"
+    # trains FORWARD on a noise distribution symmetric in dy and dyaw, which the robot's is not.
+    mirror: MirrorMode | bool = MirrorMode.TURNS
     norm_batches: int = 50  # batches that set the input normalisation before training
     time_budget_min: float | None = None
     checkpoint_every_min: float = 5.0  # mid-epoch resumable checkpoints, so a kill loses little
@@ -444,10 +444,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-invariance", action="store_true", help="no time-swapped pairs / loss")
     ap.add_argument("--mirror", choices=[m.value for m in MirrorMode],
-                    default=MirrorMode.ALL.value,
-                    help="horizontal mirror augmentation of half of the samples: of every action "
-                         "(all, default), of turns only (turns: FORWARD keeps the robot's asymmetric "
-                         "drift, which a mirror would average away) or none")
+                    default=MirrorMode.TURNS.value,
+                    help="horizontal mirror augmentation of half of the samples: of turns only "
+                         "(turns, default: FORWARD keeps the robot's asymmetric drift, which a "
+                         "mirror would average away), of every action (all: the shipped "
+                         "checkpoints' recipe) or none")
     ap.add_argument("--no-mirror", action="store_true", help="the same as --mirror none")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modality-probs", type=_parse_probs, default=dict(PAPER_MODALITY_PROBS),

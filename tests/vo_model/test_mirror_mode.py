@@ -24,6 +24,7 @@ def test_mirror_mask_per_mode():
 
 
 def test_train_config_reads_the_old_bool_and_names_a_bad_mode():
+    assert TrainConfig().mirror is MirrorMode.TURNS
     assert TrainConfig(mirror=True).mirror is MirrorMode.ALL
     assert TrainConfig(mirror=False).mirror is MirrorMode.NONE
     assert TrainConfig(mirror="turns").mirror is MirrorMode.TURNS
