@@ -95,9 +95,9 @@ def mirror_mask(draw: torch.Tensor, action: torch.Tensor, mode: MirrorMode) -> t
     mode = MirrorMode(mode)
     if mode is MirrorMode.NONE:
         return torch.zeros_like(draw)
-    if mode is MirrorMode.TURNS:
+    if mode is MirrorMode.TURNS:  # the actions a mirror changes: LEFT <-> RIGHT
         a = action.to(draw.device).long()
-        return draw & ((a == 2) | (a == 3))
+        return draw & (OPPOSITE_ACTION.to(a.device)[a] != a)
     return draw
 
 
