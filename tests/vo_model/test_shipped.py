@@ -33,8 +33,11 @@ def test_every_shipped_checkpoint_is_small_and_has_what_its_name_says():
         model, meta = load_checkpoint(shipped_checkpoint(name))
         assert model.config.modalities == modalities.get(name, ("rgb", "depth"))
         assert model.config.action_input == (name != "vot_tiny_noact")
-        # Same recipe and steps as vot_tiny: 7 epochs of batch 64 over the same 40 000 pairs.
-        assert meta["metadata"]["train_state"]["global_step"] == (4375 if name != "vot_tiny_noinv" else 3125)
+        # Every checkpoint is the same fine-tune of its first release: 2 epochs of batch 64 over the
+        # same 60 000 pairs, with only the turns mirrored.
+        assert meta["metadata"]["init"] == name
+        assert meta["metadata"]["train_state"]["global_step"] == 1874
+        assert meta["metadata"]["train_config"]["mirror"] == "turns"
     # The model without the action gives one answer whatever the action.
     model, _ = load_checkpoint(shipped_checkpoint("vot_tiny_noact"))
     h, w = model.config.frame_height, model.config.frame_width
