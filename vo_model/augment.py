@@ -22,7 +22,7 @@ import torch
 from . import se2_torch
 
 __all__ = ["swap_pairs", "mirror", "mirror_increment", "mirror_mask", "MirrorMode",
-           "OPPOSITE_ACTION"]
+           "OPPOSITE_ACTION", "turn_mask"]
 
 # STOP and FORWARD map to themselves, LEFT <-> RIGHT.
 OPPOSITE_ACTION = torch.tensor([0, 1, 3, 2])
@@ -89,15 +89,21 @@ class MirrorMode(str, Enum):
     NONE = "none"
 
 
+def turn_mask(action: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: the samples whose action is a turn, the actions a left-right mirror or a time
+    swap changes (LEFT <-> RIGHT; STOP and FORWARD stay themselves)."""
+    a = action.long()
+    return OPPOSITE_ACTION.to(a.device)[a] != a
+
+
 def mirror_mask(draw: torch.Tensor, action: torch.Tensor, mode: MirrorMode) -> torch.Tensor:
     """The samples to mirror: `draw` (B,) bool, the random half, restricted to what `mode` allows
     for each sample's `action` (B,) (STOP=0, FORWARD=1, LEFT=2, RIGHT=3)."""
     mode = MirrorMode(mode)
     if mode is MirrorMode.NONE:
         return torch.zeros_like(draw)
-    if mode is MirrorMode.TURNS:  # the actions a mirror changes: LEFT <-> RIGHT
-        a = action.to(draw.device).long()
-        return draw & (OPPOSITE_ACTION.to(a.device)[a] != a)
+    if mode is MirrorMode.TURNS:
+        return draw & turn_mask(action.to(draw.device))
     return draw
 
 

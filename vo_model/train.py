@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .augment import MirrorMode, mirror, mirror_mask, swap_pairs
+from .augment import MirrorMode, mirror, mirror_mask, swap_pairs, turn_mask
 from .checkpoint import checkpoint_paths, load_checkpoint, load_training_state, save_checkpoint
 from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
 from .data import VODataset, pooled_target_stats
@@ -126,7 +126,7 @@ def compute_loss(model: VOT, batch: Mapping[str, torch.Tensor], modalities: Sequ
     module to run forward, when it is not `model` itself (its DistributedDataParallel wrapper)."""
     action = batch["action"].long()
     n = action.shape[0]
-    turn_idx = torch.nonzero((action == 2) | (action == 3)).squeeze(1)
+    turn_idx = torch.nonzero(turn_mask(action)).squeeze(1)
     full: Mapping[str, torch.Tensor] = batch
     if invariance and turn_idx.numel():
         full = _cat(batch, swap_pairs(batch, turn_idx))

@@ -39,6 +39,18 @@ def test_card_cli_writes_markdown(tmp_path):
     text = (tmp_path / "card.md").read_text()
     assert "## Release targets" in text and "## For comparison: other" in text and "trained here" in text
     assert text.count("| FORWARD |") == 6  # three subsets, twice
+    assert "initialised from" not in text
+
+
+def test_card_names_the_checkpoint_a_fine_tune_started_from(tmp_path):
+    save_checkpoint(tmp_path / "m", VOT(named_config("tiny", dim=32, depth=1, heads=2)),
+                    metadata={"init": "vot_tiny", "train_state": {"epoch": 2, "global_step": 10}})
+    (tmp_path / "e.json").write_text(json.dumps(_eval([2.0, 3.0, 1.0])))
+    assert main(["--checkpoint", str(tmp_path / "m"), "--eval", str(tmp_path / "e.json"),
+                 "--out", str(tmp_path / "card.md")]) == 0
+    text = (tmp_path / "card.md").read_text()
+    assert "- initialised from: vot_tiny (fine-tuned" in text
+    assert "- epochs completed: 2 of ?, 10 steps" in text
 
 
 def test_accuracy_targets_are_judged_from_the_numbers():

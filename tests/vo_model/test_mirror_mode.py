@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from vo_model import VODataset, load_checkpoint, write_synthetic_collection
-from vo_model.augment import MirrorMode, mirror_mask
+from vo_model.augment import MirrorMode, mirror_mask, turn_mask
 from vo_model.train import TrainConfig
 from vo_model.train import main as train_main
 
@@ -21,6 +21,11 @@ def test_mirror_mask_per_mode():
     assert mirror_mask(draw, action, MirrorMode.ALL).tolist() == draw.tolist()
     assert mirror_mask(draw, action, MirrorMode.TURNS).tolist() == [False, True, True, False, False]
     assert mirror_mask(draw, action, "none").tolist() == [False] * 5
+
+
+def test_turn_mask_picks_left_and_right_only():
+    # STOP=0, FORWARD=1, LEFT=2, RIGHT=3: what compute_loss time-swaps and --mirror turns mirrors.
+    assert turn_mask(torch.tensor([0, 1, 2, 3, 3, 1])).tolist() == [False, False, True, True, True, False]
 
 
 def test_train_config_reads_the_old_bool_and_names_a_bad_mode():
