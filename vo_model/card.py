@@ -144,7 +144,8 @@ def render(checkpoint: str, eval_res: dict[str, Any], compare: dict[str, dict[st
     lines.append(f"- epochs completed: {ts.get('epoch', '?')} of {tc.get('epochs', '?')}, "
                  f"{ts.get('global_step', '?')} steps of batch {tc.get('batch_size', '?')}, lr {tc.get('lr', '?')}")
     if meta.get("init"):
-        lines.append(f"- initialised from: {meta['init']} (fine-tuned; the lines below are the fine-tune's)")
+        lines.append(f"- initialised from: {meta['init']} (fine-tuned: the data, steps, time and subsets in "
+                     "these lines are the fine-tune's)")
     if "elapsed_s" in ts:
         lines.append(f"- training time: {ts['elapsed_s'] / 60:.1f} min of wall clock on a 2-core CPU")
     lines.append(f"- modality subsets per batch: {tc.get('modality_probs', '?')}; geometric invariance "
