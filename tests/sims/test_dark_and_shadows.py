@@ -82,7 +82,7 @@ def test_freeze_repeats_the_last_frame_and_the_stuck_camera_is_set_aside(env):
     """RGB and depth stick at step 5. Fed two identical frames, the VOT would fall back to its
     action prior with a confident covariance; the front end sees the exact repeat (a live sensor's
     noise never repeats) and treats the modality as absent, so the fusion carries on with gyro +
-    wheels: after 35 frozen steps it is where the gyro + wheels alone are, or closer."""
+    wheels: after 35 frozen steps its error is at most 1.1x that of the gyro + wheels alone."""
     from sims.experiments.faults import freeze_inputs
     from sims.localization.vo import VoFrontEnd
 
@@ -103,7 +103,7 @@ def test_freeze_repeats_the_last_frame_and_the_stuck_camera_is_set_aside(env):
     fused_err = np.hypot(*(r.est_path[n, :2] - r.true_path[n, :2]))
     wheel_err = np.hypot(*(r.shadow_paths["wheel_imu"][n, :2] - r.true_path[n, :2]))
     # With the cameras set aside, the gyro and the wheels are what is left: the fused end point is
-    # no worse than theirs alone (0.56 m off against 0.64 m here). The action prior that raw VO
+    # about theirs alone (0.56 m off against 0.64 m here). The action prior that raw VO
     # composes is no test of the freeze: on this episode it ends 0.81 m off, nearly as good.
     assert fused_err < 1.1 * wheel_err, (fused_err, wheel_err)
 
