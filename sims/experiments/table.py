@@ -19,6 +19,7 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass
+from enum import Enum
 from pathlib import Path
 
 from sims.executor import add_executor_args
@@ -31,8 +32,8 @@ from sims.experiments.faults import Modality
 from sims.world.types import Split
 from vo_model.files import atomic_write
 
-__all__ = ["ExperimentRow", "MODELS", "ABLATIONS", "default_rows", "model_checkpoints",
-           "row_summaries", "format_markdown", "splice_readme", "main"]
+__all__ = ["ExperimentRow", "MODELS", "ABLATIONS", "RunOrder", "default_rows", "model_checkpoints",
+           "run_order", "row_summaries", "format_markdown", "splice_readme", "main"]
 
 README_BEGIN = "<!-- experiments:begin (written by python -m sims.experiments --readme) -->"
 README_END = "<!-- experiments:end -->"
@@ -147,6 +148,29 @@ def default_rows(models: tuple[str, ...] = tuple(MODELS)) -> list[ExperimentRow]
         rows.extend(ExperimentRow(LocalizationMode.FUSED, drop, "inv", refine=True, accel=True, background=True,
                                   travel=True) for drop in VISION_DROPS[:2])
     return rows
+
+
+class RunOrder(Enum):
+    """The order in which a run hands out its (row, episode) pairs. It decides only what a run cut
+    short leaves behind, never an episode's result."""
+
+    EPISODES = "episodes"
+    """Episode-major: every row advances together, so a cut run leaves every row with about the
+    same episodes (partial rows that compare like with like)."""
+    ROWS = "rows"
+    """Row-major: each row's episodes before the next row's, so a cut run leaves whole rows done
+    (for long reruns of several rows)."""
+
+
+def run_order(pairs: list[tuple[str, int]], order: RunOrder) -> list[tuple[str, int]]:
+    """`pairs` of (row name, episode index in the episode list) sorted for `order`: by episode
+    then row for EPISODES, by row then episode for ROWS; rows keep their order of first appearance."""
+    rank = {}
+    for name, _ in pairs:
+        rank.setdefault(name, len(rank))
+    if order is RunOrder.EPISODES:
+        return sorted(pairs, key=lambda p: (p[1], rank[p[0]]))
+    return sorted(pairs, key=lambda p: (rank[p[0]], p[1]))
 
 
 def _settings(args: argparse.Namespace) -> dict:
@@ -331,6 +355,11 @@ def build_parser() -> argparse.ArgumentParser:
                             "produced (a resumed run refuses to mix them in otherwise)")
     stale.add_argument("--keep-stale", action="store_true",
                        help="keep those episodes in the table as they are")
+    ap.add_argument("--order", choices=[o.value for o in RunOrder], default=RunOrder.EPISODES.value,
+                    help="episodes (default): every row advances together, so a run cut short leaves "
+                         "every row with about the same episodes; rows: each row is finished before "
+                         "the next starts, so a run cut short leaves whole rows. Results do not "
+                         "depend on it")
     ap.add_argument("--no-run", action="store_true",
                     help="run nothing: write the table from the episodes OUT/episodes.jsonl already "
                          "holds (rows still missing episodes are marked incomplete)")
@@ -409,16 +438,17 @@ def main(argv: list[str] | None = None) -> int:
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
     config = SimConfig()
     todo = []
-    # Episode-major order: a run cut short leaves every row with about the same episodes.
-    for ep in episodes:
-        for row in rows:
-            if (row.name, ep.episode_id) not in done and not args.no_run:
-                spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
-                                     refine=row.refine, accel=row.accel, refine_floors=row.floors,
-                                     refine_rgb_only=row.rgb_only, compass=row.compass,
-                                     refine_background=row.background, refine_travel=row.travel)
-                todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
-                                                   max_steps=args.max_steps)))
+    by_name = {row.name: row for row in rows}
+    missing = [(row.name, i) for row in rows for i, ep in enumerate(episodes)
+               if (row.name, ep.episode_id) not in done and not args.no_run]
+    for name, i in run_order(missing, RunOrder(args.order)):
+        row, ep = by_name[name], episodes[i]
+        spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
+                             refine=row.refine, accel=row.accel, refine_floors=row.floors,
+                             refine_rgb_only=row.rgb_only, compass=row.compass,
+                             refine_background=row.background, refine_travel=row.travel)
+        todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
+                                           max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:
         log_path.write_text(json.dumps({"settings": settings}) + "\n")
     start = time.perf_counter()

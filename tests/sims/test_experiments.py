@@ -10,7 +10,7 @@ pytest.importorskip("torch")
 
 from sims import experiments  # noqa: E402
 from sims.experiments.provenance import code_fingerprint  # noqa: E402
-from sims.experiments.table import README_BEGIN, README_END, default_rows  # noqa: E402
+from sims.experiments.table import README_BEGIN, README_END, RunOrder, default_rows, run_order  # noqa: E402
 
 ROWS = ["oracle", "fused (inv) - depth", "vo (noinv) - rgb"]
 
@@ -93,6 +93,25 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
         experiments.main(["--episodes", "2", "--max-steps", "30", "--rows", "oracle", "--out", str(out)])
     assert exc.value.code == 2
     assert "other settings" in capsys.readouterr().err
+
+
+def test_run_order_is_episode_major_or_row_major():
+    pairs = [("b", 0), ("b", 1), ("a", 0), ("a", 1), ("b", 2)]
+    assert run_order(pairs, RunOrder.EPISODES) == [("b", 0), ("a", 0), ("b", 1), ("a", 1), ("b", 2)]
+    assert run_order(pairs, RunOrder.ROWS) == [("b", 0), ("b", 1), ("b", 2), ("a", 0), ("a", 1)]
+    assert run_order([], RunOrder.ROWS) == []
+
+
+def test_a_row_major_run_logs_each_row_before_the_next_and_gives_the_same_table(tmp_path):
+    rows = ["oracle", "blind"]
+    common = ["--episodes", "2", "--max-steps", "5", "--rows", *rows]
+    assert experiments.main(common + ["--out", str(tmp_path / "ep")]) == 0
+    assert experiments.main(common + ["--order", "rows", "--out", str(tmp_path / "rw")]) == 0
+    logged = [json.loads(x)["row"] for x in (tmp_path / "rw" / "episodes.jsonl").read_text().splitlines()[1:]]
+    assert logged == ["oracle", "oracle", "blind", "blind"]
+    episode_major = [json.loads(x)["row"] for x in (tmp_path / "ep" / "episodes.jsonl").read_text().splitlines()[1:]]
+    assert episode_major == ["oracle", "blind", "oracle", "blind"]
+    assert (tmp_path / "rw" / "table.md").read_text() == (tmp_path / "ep" / "table.md").read_text()
 
 
 def test_a_resumed_run_says_when_other_code_produced_its_episodes(tmp_path, capsys):
