@@ -439,8 +439,8 @@ def main(argv: list[str] | None = None) -> int:
     config = SimConfig()
     todo = []
     by_name = {row.name: row for row in rows}
-    missing = [(row.name, i) for row in rows for i, ep in enumerate(episodes)
-               if (row.name, ep.episode_id) not in done and not args.no_run]
+    missing = [] if args.no_run else [(row.name, i) for row in rows for i, ep in enumerate(episodes)
+                                      if (row.name, ep.episode_id) not in done]
     for name, i in run_order(missing, RunOrder(args.order)):
         row, ep = by_name[name], episodes[i]
         spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
