@@ -491,11 +491,13 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
     torch.manual_seed(args.seed)
     out = Path(args.out)
     init = args.init is not None and not args.resume
+    first_sitting: dict[str, Any] = {}
     if args.resume:
         from .checkpoint import _read
         _, sidecar, _ = _read(out / "last")
         config = VOConfig.from_dict(sidecar["config"])
         model = VOT(config)
+        first_sitting = sidecar.get("metadata", {})
     elif init:
         start, _ = load_checkpoint(args.init)
         # Overrides may change what the weights see (e.g. the pre-warp), not their shapes:
@@ -537,6 +539,9 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
     metadata: dict[str, Any] = {"data": [os.path.basename(os.path.normpath(d)) for d in args.data]}
     if init:
         metadata["init"] = os.path.basename(os.path.normpath(args.init))
+    elif "init" in first_sitting:
+        # The start checkpoint is the run's provenance, named once, by the first sitting's --init.
+        metadata["init"] = first_sitting["init"]
     opts = RunOptions(out=out, resume=args.resume, progress=not quiet, metadata=metadata,
                       dist_ctx=ctx, keep_stats=init)
     summary = train(model, data, val, tcfg, opts)

@@ -92,6 +92,12 @@ def test_init_starts_from_a_checkpoint_with_its_statistics(tmp_path):
     assert np.array_equal(model.target_mean.numpy(), start.target_mean.numpy())
     assert np.array_equal(model.norms["rgb"].mean.numpy(), start.norms["rgb"].mean.numpy())
     assert side["metadata"]["init"] == "best"
+    # A second sitting (--resume, without --init) keeps the provenance of the first.
+    assert train_main([*base, "--data", str(other), "--threads", "1", "--out", str(tmp_path / "b"),
+                       "--epochs", "2", "--resume"]) == 0
+    _, side = load_checkpoint(tmp_path / "b" / "last")
+    assert side["metadata"]["train_state"]["epoch"] == 2
+    assert side["metadata"]["init"] == "best"
 
 
 def test_a_model_without_the_action_trains_on_pooled_statistics(tmp_path, capsys):
