@@ -18,7 +18,7 @@ _EXPORTS = {
     "se2_torch": None,
     "yaw_align": "align",
     "action_attention": "attention",
-    "mirror": "augment", "mirror_increment": "augment", "swap_pairs": "augment",
+    "MirrorMode": "augment", "mirror": "augment", "mirror_increment": "augment", "swap_pairs": "augment",
     "load_checkpoint": "checkpoint", "load_training_state": "checkpoint", "save_checkpoint": "checkpoint",
     "shipped_checkpoint": "checkpoint",
     "ACTIONS": "config", "CONFIG_NAMES": "config", "VOConfig": "config", "named_config": "config",

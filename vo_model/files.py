@@ -14,18 +14,24 @@ from typing import Iterator
 __all__ = ["TEMP_SUFFIX", "atomic_path", "atomic_write", "file_sha256"]
 
 TEMP_SUFFIX = ".tmp"  # every temporary file ends so; a writer may delete stale ones by this suffix
+# The process's umask, read once (os.umask can only be read by setting it): the temporary file is
+# created private (0600) and given the mode a plain open() would have before it is renamed.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a fresh temporary path beside `path`; when the block ends without an exception, move
-    it onto `path` (a rename within one folder, so atomic), else delete it. Readers, concurrent
+    it onto `path` (a rename within one folder, so atomic), else delete it. The file gets the
+    mode a plain `open(path, "w")` would give it (0666 less the umask). Readers, concurrent
     writers of the same file (each gets its own temporary name) and an interrupted run therefore
     never see a partly written file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)
     try:
         yield Path(tmp)
         os.replace(tmp, path)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 from numpy.typing import ArrayLike
 
@@ -21,7 +21,12 @@ from sims.localization.reference import BlindLocalizer, OracleLocalizer
 from sims.localization.refined import RefineFloors, StepRefiner
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import ACCEL_CALIBRATION, WheelImuLocalizer, estimator_config_for
+from sims.world.config import WheelConfig
 from sims.world.types import Action
+
+if TYPE_CHECKING:  # for the annotations only: neither is needed to build a localizer
+    from sims.localization.background import BackgroundRefiner
+    from vo_model.manhattan import ManhattanCompass
 
 __all__ = ["VO_MODES", "FUSION_BACKENDS", "LocalizerSpec", "make_localizer", "build_localizer",
            "cached_front_end"]
@@ -130,10 +135,11 @@ def cached_front_end(checkpoint: str | Path | None = None) -> Any:
 
 def make_localizer(mode: LocalizationMode, *, true_pose: Callable[[], ArrayLike] | None = None,
                    motion_prior: Mapping[Action, ArrayLike] | None = None,
-                   estimator_config: EstimatorConfig | None = None, front_end: Any | None = None,
-                   refiner: Any | None = None, accel: bool = False, depth_start: bool = False,
-                   compass: Any | None = None, compass_use: CompassUse | str = CompassUse.ALWAYS,
-                   refine_travel: bool = False, wheel_config: Any | None = None) -> Localizer:
+                   estimator_config: EstimatorConfig | None = None, front_end: VoFrontEnd | None = None,
+                   refiner: StepRefiner | BackgroundRefiner | None = None, accel: bool = False,
+                   depth_start: bool = False, compass: ManhattanCompass | None = None,
+                   compass_use: CompassUse | str = CompassUse.ALWAYS, refine_travel: bool = False,
+                   wheel_config: WheelConfig | None = None) -> Localizer:
     """A localizer for `mode`. `true_pose` is used by ORACLE only, `motion_prior` by BLIND only,
     `estimator_config` by WHEEL_IMU and FUSED, `front_end` (a `sims.localization.vo.VoFrontEnd`;
     None loads the shipped VOT) by VO and FUSED, `refiner` by FUSED (a `StepRefiner` or a

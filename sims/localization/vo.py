@@ -247,17 +247,23 @@ class FusedLocalizer(WheelImuLocalizer):
         if self.refiner is None or not self.refiner.applies(self.front_end.last_modalities):
             return None
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
-        r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw,
-                                self._travel(step))
-        return self._took(r, step, lag=0)
+        travel = self.alignment_travel(step)
+        r = self.refiner.refine(step, prev_obs, self.front_end.last_modalities, vo[0], vo[1], gyro_yaw, travel)
+        return self._took(r, step, lag=0, travel=travel)
 
-    def _travel(self, step: StepResult) -> tuple[float, float] | None:
+    def alignment_travel(self, step: StepResult) -> tuple[float, float] | None:
+        """The wheels' travel the alignment of `step` is given: (length m, std m) with
+        `refine_travel` (`sims.localization.refined.wheel_travel`, None where the step has none),
+        None without."""
         return wheel_travel(step, self.wheel_config) if self.refine_travel else None
 
-    def _took(self, r: RefinedStep, step: StepResult, lag: int) -> tuple[np.ndarray, np.ndarray] | None:
+    def _took(self, r: RefinedStep, step: StepResult, lag: int,
+              travel: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """Record the alignment `r` of `step` (`lag` steps back; `travel`: the wheels' travel it
+        was given, None if none) and return its increment and covariance if it passed its check."""
         self.last_refined, self.last_refined_lag, self.last_refined_step = r, lag, step
         self._refine_counts[0 if r.ok else 1] += 1
-        if self._travel(step) is not None:  # the alignment had the wheels' travel
+        if travel is not None:
             c = self._travel_counts
             c["given"] += 1
             c["overruled"] += int(r.diagnostics.get("travel_overruled", 0.0) > 0.0)
@@ -275,17 +281,18 @@ class FusedLocalizer(WheelImuLocalizer):
                 depth_only: bool) -> None:
         mods = self.front_end.last_modalities
         gyro_yaw = integrated_gyro_yaw(step, self._est.state().gyro_bias)
-        self.refiner.submit(step, prev_obs, mods, vo[0], vo[1], gyro_yaw, self._travel(step))
-        self._pending = (step, prev_obs, vo, depth_only, mods)
+        travel = self.alignment_travel(step)
+        self.refiner.submit(step, prev_obs, mods, vo[0], vo[1], gyro_yaw, travel)
+        self._pending = (step, prev_obs, vo, depth_only, mods, travel)
 
     def _fuse_pending(self) -> None:
         """The background alignment of the step before, fused with that step's stamps (a late
         measurement: the estimator replays from there)."""
         if self._pending is None:
             return
-        step, prev_obs, vo, depth_only, mods = self._pending
+        step, prev_obs, vo, depth_only, mods, travel = self._pending
         self._pending = None
-        refined = self._took(self.refiner.result(), step, lag=1)
+        refined = self._took(self.refiner.result(), step, lag=1, travel=travel)
         self._fuse_vo(step, prev_obs, vo, depth_only, refined, mods)
 
     def flush(self) -> None:

@@ -228,7 +228,7 @@ def test_the_travel_comes_from_the_episodes_wheel_model(checkpoint):
         assert loc.wheel_config == cfg.wheel
         step = env2.step(Action.FORWARD)
         assert not step.collided
-        assert loc._travel(step) == pytest.approx((step.wheel.distance, 0.001))
+        assert loc.alignment_travel(step) == pytest.approx((step.wheel.distance, 0.001))
         loc.reset(ep.goal)
         assert loc.health()["refine"]["travel"] == {"given": 0, "overruled": 0, "switched": 0, "refused": 0}
         plain = build_localizer(LocalizerSpec(LocalizationMode.FUSED, checkpoint=checkpoint), env2)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from vo_model import VODataset, load_checkpoint, write_synthetic_collection
-from vo_model.augment import MirrorMode, mirror_mask, turn_mask
+from vo_model import MirrorMode, VODataset, load_checkpoint, write_synthetic_collection
+from vo_model.augment import mirror_mask, turn_mask
 from vo_model.train import TrainConfig
 from vo_model.train import main as train_main
 
