@@ -71,61 +71,45 @@ REFINE_VAL_DATA=${REFINE_VAL_DATA:-data/vo_val_341x192}
 REFINE_TEST_DATA=${REFINE_TEST_DATA:-data/vo_test_341x192}
 
 # ---------------------------------------------------------------------------------------------
-# Model-card text (python -m vo_model.card --note / --compare). CURRENT text, copied from the
-# cards' "## Training" bullets after the five standard lines (data, epochs, initialised from,
-# training time, modality subsets) and from their "## For comparison:" headings.
-# THE RELEASE MUST REWRITE the lines marked LINEAGE (they describe how the current checkpoints
-# were trained: the first release and the --mirror turns fine-tune on vo_train_s2) and check the
-# lines marked MEASURED against the new evaluations (they quote the current figures).
+# Model-card text (python -m vo_model.card --note / --compare): the "## Training" bullets after the
+# five standard lines (data, epochs, initialised from, training time, modality subsets) and the
+# "## For comparison:" headings. They describe the release of results/long_ft (each checkpoint:
+# its first release, the 2-epoch --mirror turns fine-tune on vo_train_s2, then 5 epochs on
+# vo_train_s3). A later release must rewrite the lineage lines and check the measured ones
+# (marked MEASURED) against its evaluations.
 # ---------------------------------------------------------------------------------------------
 NOTES_vot_tiny=(
-  # LINEAGE
-  "first release (the init): 7 epochs, 4375 steps of batch 64, lr 2e-4, 70.3 min on one thread, on 40 000 train pairs (python -m sims.collect --split train --samples 40000 --size 80x40 --workers 2 --compression lzf), every action mirrored: python -m vo_model.train --data data/vo_train --val-data data/vo_val --out runs/vot_tiny --config tiny --mirror all --epochs 7 --batch-size 64 --lr 2e-4 --time-budget 75 --seed 0"
-  # LINEAGE
-  "fine-tune data: python -m sims.collect --split train --seed 2 --samples 60000 --size 80x40 --workers 2 --compression lzf (60 000 new pairs from train scenes, vo_train_s2); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
-  # LINEAGE
-  "fine-tune command: python -m vo_model.train --init vo_model/weights/vot_tiny --data data/vo_train_s2 --val-data data/vo_val --out runs/vot_tiny --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 50 --threads 1 --seed 1 --mirror turns (two fine-tunes shared the 2 cores; results/mirror_ab)"
-  # MEASURED (and LINEAGE: "about 100 min of 1-thread training")
-  "what limited it: translation of turns is not learned (errors near the action prior's), as in the first CPU probe; FORWARD translation stays short of the 1/3-prior and 1 cm targets after about 100 min of 1-thread training at 80x40 (first release and fine-tune). More data, more steps and a larger frame size are the levers"
-  # MEASURED (and LINEAGE: the first release's bias)
-  "bias: fine-tuned with only the turns mirrored (--mirror turns), its FORWARD mean signed error is within 0.05 cm and 0.02 deg of zero with RGB + depth and with RGB only (the 'bias' column); the first release, every action mirrored, had +0.82 cm / -0.22 deg and +1.99 cm / -0.68 deg (README, 'The mirror and the robot's drift')"
+  "lineage: the first release (7 epochs, 4 375 steps of batch 64, lr 2e-4, 70.3 min on one thread, 40 000 train pairs, every action mirrored: python -m vo_model.train --data data/vo_train --val-data data/vo_val --out runs/vot_tiny --config tiny --mirror all --epochs 7 --batch-size 64 --lr 2e-4 --time-budget 75 --seed 0), a 2-epoch fine-tune on 60 000 new pairs (vo_train_s2, 1 874 steps, lr 1e-4, 28.2 min on one thread, only the turns mirrored), then the sitting above: 250 000 pairs and about 3 hours of CPU in all"
+  "data of the last sitting: python -m sims.collect --split train --seed 3 --samples 150000 --size 80x40 --workers 2 --compression lzf (150 000 new pairs from train scenes, vo_train_s3, 6.2 min); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
+  "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns (both cores; results/long_ft)"
+  # MEASURED
+  "what limited it: FORWARD translation (mean of dx, dy 1.62 cm on val) and heading (0.46 deg) stay short of the 1 cm and 0.4 deg targets, and RGB alone short of 0.6x the prior's translation; the validation loss still fell in the last epoch. More data and steps, a larger frame size and a GPU are the levers"
+  # MEASURED
+  "bias: with only the turns mirrored, its FORWARD mean signed error is within 0.06 cm and 0.01 deg of zero with RGB + depth and within 0.26 cm and 0.06 deg with RGB only, on val and test (the 'bias' column)"
 )
-# LINEAGE: the heading of vot_tiny's comparison section names the twin's training.
-COMPARE_vot_tiny_noinv="the same model trained without modality invariance (always RGB + depth; vot_tiny_noinv: 5 epochs of the first data, then the same fine-tune with --modality-probs rgb+depth:1)"
+COMPARE_vot_tiny_noinv="the same model trained without modality invariance (always RGB + depth; vot_tiny_noinv: the same lineage, every sitting with --modality-probs rgb+depth:1)"
 
 NOTES_vot_tiny_noact=(
-  # LINEAGE
-  "first release (the init): vot_tiny's first recipe and steps (7 epochs, 4375 steps, 40 000 pairs, --mirror all, 102.3 min on one thread) with --set action_input=false prealign=false"
-  # LINEAGE
-  "fine-tune data: python -m sims.collect --split train --seed 2 --samples 60000 --size 80x40 --workers 2 --compression lzf (60 000 new pairs from train scenes, vo_train_s2); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
-  # LINEAGE
-  "fine-tune command: python -m vo_model.train --init vo_model/weights/vot_tiny_noact --data data/vo_train_s2 --val-data data/vo_val --out runs/vot_tiny_noact --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 50 --threads 1 --seed 1 --mirror turns (five fine-tunes shared the 2 cores two at a time; results/mirror_ab)"
-  # purpose (keeps; "same ... steps as vot_tiny" must still hold)
+  "lineage: the first release (vot_tiny's first recipe and steps, 102.3 min on one thread, with --set action_input=false prealign=false), the 2-epoch fine-tune on vo_train_s2 (27.5 min on one thread), then the sitting above"
+  "data of the last sitting: python -m sims.collect --split train --seed 3 --samples 150000 --size 80x40 --workers 2 --compression lzf (150 000 new pairs from train scenes, vo_train_s3, 6.2 min); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
+  "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny_noact --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_noact_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns (both cores; results/long_ft)"
   "purpose: the paper's Table 1, the VOT without the action token; here the model never sees the action: no action token, one target mean and std for all actions, no pre-warp by the action's motion. Same data, recipe, modality invariance and steps as vot_tiny"
   "its 'prior' column is the mean of all increments (the model has no action); the action prior is in vot_tiny's card"
 )
 COMPARE_noact="vot_tiny (with the action) on the same pairs"
 
 NOTES_vot_tiny_depth=(
-  # LINEAGE
-  "first release (the init): vot_tiny's first recipe and steps (7 epochs, 4375 steps, 40 000 pairs, --mirror all, 79.2 min on one thread) with --set modalities=depth --modality-probs depth:1.0"
-  # LINEAGE
-  "fine-tune data: python -m sims.collect --split train --seed 2 --samples 60000 --size 80x40 --workers 2 --compression lzf (60 000 new pairs from train scenes, vo_train_s2); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
-  # LINEAGE
-  "fine-tune command: python -m vo_model.train --init vo_model/weights/vot_tiny_depth --data data/vo_train_s2 --val-data data/vo_val --out runs/vot_tiny_depth --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 50 --threads 1 --seed 1 --mirror turns --modality-probs depth:1 (five fine-tunes shared the 2 cores two at a time; results/mirror_ab)"
-  # purpose (keeps; "same data, recipe and steps" must still hold)
+  "lineage: the first release (vot_tiny's first recipe and steps, 79.2 min on one thread, with --set modalities=depth --modality-probs depth:1.0), the 2-epoch fine-tune on vo_train_s2 (19.5 min on one thread), then the sitting above, in two parts (stopped by --time-budget 46 at step 8 849, then --resume)"
+  "data of the last sitting: python -m sims.collect --split train --seed 3 --samples 150000 --size 80x40 --workers 2 --compression lzf (150 000 new pairs from train scenes, vo_train_s3, 6.2 min); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
+  "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny_depth --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_depth_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns --modality-probs depth:1 (both cores; results/long_ft)"
   "purpose: the paper's Table 2, a VOT trained on depth alone against the invariant vot_tiny fed depth only; same data, recipe and steps as vot_tiny"
 )
 COMPARE_depth="vot_tiny (invariant) on the same pairs"
 
 NOTES_vot_tiny_rgb=(
-  # LINEAGE
-  "first release (the init): vot_tiny's first recipe and steps (7 epochs, 4375 steps, 40 000 pairs, --mirror all, 81.3 min on one thread) with --set modalities=rgb --modality-probs rgb:1.0"
-  # LINEAGE
-  "fine-tune data: python -m sims.collect --split train --seed 2 --samples 60000 --size 80x40 --workers 2 --compression lzf (60 000 new pairs from train scenes, vo_train_s2); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
-  # LINEAGE
-  "fine-tune command: python -m vo_model.train --init vo_model/weights/vot_tiny_rgb --data data/vo_train_s2 --val-data data/vo_val --out runs/vot_tiny_rgb --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 50 --threads 1 --seed 1 --mirror turns --modality-probs rgb:1 (five fine-tunes shared the 2 cores two at a time; results/mirror_ab)"
-  # purpose (keeps; "same data, recipe and steps" must still hold)
+  "lineage: the first release (vot_tiny's first recipe and steps, 81.3 min on one thread, with --set modalities=rgb --modality-probs rgb:1.0), the 2-epoch fine-tune on vo_train_s2 (19.6 min on one thread), then the sitting above"
+  "data of the last sitting: python -m sims.collect --split train --seed 3 --samples 150000 --size 80x40 --workers 2 --compression lzf (150 000 new pairs from train scenes, vo_train_s3, 6.2 min); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
+  "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny_rgb --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_rgb_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns --modality-probs rgb:1 (both cores; results/long_ft)"
   "purpose: the paper's Table 2, a VOT trained on rgb alone against the invariant vot_tiny fed rgb only; same data, recipe and steps as vot_tiny"
 )
 COMPARE_rgb="vot_tiny (invariant) on the same pairs"

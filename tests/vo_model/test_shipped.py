@@ -33,10 +33,12 @@ def test_every_shipped_checkpoint_is_small_and_has_what_its_name_says():
         model, meta = load_checkpoint(shipped_checkpoint(name))
         assert model.config.modalities == modalities.get(name, ("rgb", "depth"))
         assert model.config.action_input == (name != "vot_tiny_noact")
-        # Every checkpoint is the same fine-tune of its first release: 2 epochs of batch 64 over the
-        # same 60 000 pairs, with only the turns mirrored.
+        # Every checkpoint has the same lineage: its first release, a 2-epoch fine-tune on 60 000
+        # pairs, then the sitting recorded here: 5 epochs of batch 64 over the same 150 000 pairs,
+        # with only the turns mirrored, started from the previous release of the same name.
         assert meta["metadata"]["init"] == name
-        assert meta["metadata"]["train_state"]["global_step"] == 1874
+        assert meta["metadata"]["train_state"]["global_step"] == 11715
+        assert meta["metadata"]["data"] == ["vo_train_s3"]
         assert meta["metadata"]["train_config"]["mirror"] == "turns"
     # The model without the action gives one answer whatever the action.
     model, _ = load_checkpoint(shipped_checkpoint("vot_tiny_noact"))
