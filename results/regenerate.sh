@@ -345,23 +345,19 @@ step_cards() {
     --compare "$COMPARE_vot_tiny_noinv=$ev/eval_released_vot_tiny_noinv_val.json" \
     "${args[@]}" --out vo_model/weights/MODEL_CARD.md
 
-  args=()
-  for note in "${NOTES_vot_tiny_noact[@]}"; do args+=(--note "$note"); done
-  run "$PY" -m vo_model.card --checkpoint vo_model/weights/vot_tiny_noact --eval "$ev/eval_released_vot_tiny_noact_val.json" \
-    --compare "$COMPARE_noact=$ev/eval_released_vot_tiny_val.json" \
-    "${args[@]}" --out vo_model/weights/MODEL_CARD_vot_tiny_noact.md
+  ablation_card vot_tiny_noact "$COMPARE_noact"
+  ablation_card vot_tiny_depth "$COMPARE_depth"
+  ablation_card vot_tiny_rgb "$COMPARE_rgb"
+}
 
-  args=()
-  for note in "${NOTES_vot_tiny_depth[@]}"; do args+=(--note "$note"); done
-  run "$PY" -m vo_model.card --checkpoint vo_model/weights/vot_tiny_depth --eval "$ev/eval_released_vot_tiny_depth_val.json" \
-    --compare "$COMPARE_depth=$ev/eval_released_vot_tiny_val.json" \
-    "${args[@]}" --out vo_model/weights/MODEL_CARD_vot_tiny_depth.md
-
-  args=()
-  for note in "${NOTES_vot_tiny_rgb[@]}"; do args+=(--note "$note"); done
-  run "$PY" -m vo_model.card --checkpoint vo_model/weights/vot_tiny_rgb --eval "$ev/eval_released_vot_tiny_rgb_val.json" \
-    --compare "$COMPARE_rgb=$ev/eval_released_vot_tiny_val.json" \
-    "${args[@]}" --out vo_model/weights/MODEL_CARD_vot_tiny_rgb.md
+# An ablation's card: its evaluation, vot_tiny's on the same pairs for comparison, its notes.
+ablation_card() {
+  local name=$1 heading=$2 ev=results/mirror_ab note args=()
+  local -n notes="NOTES_$name"
+  for note in "${notes[@]}"; do args+=(--note "$note"); done
+  run "$PY" -m vo_model.card --checkpoint "vo_model/weights/$name" --eval "$ev/eval_released_${name}_val.json" \
+    --compare "$heading=$ev/eval_released_vot_tiny_val.json" \
+    "${args[@]}" --out "vo_model/weights/MODEL_CARD_$name.md"
 }
 
 # 7. README "The modality-drop experiment" (the block between the experiment markers, README line
