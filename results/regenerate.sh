@@ -14,6 +14,7 @@
 # git-ignored); the first failure stops the script. The experiment tables use the resumable form
 # of `python -m sims.experiments` (--rerun-stale --order rows, same --out): an interrupted step
 # started again keeps the rows it finished and runs only the episodes still stale or missing.
+# Bash reads a script as it runs it: editing this file while a step runs breaks the run.
 #
 # Environment: PYTHON (default python), WORKERS (episode workers, default 2; no record depends on
 # it: "Results do not depend on it", python -m sims.experiments --help), REFINE_VAL_DATA and
@@ -47,7 +48,7 @@
 #   and its prose ("The VO model"), "The mirror and the robot's drift", the refinement table
 #   ("Geometric refinement"), the loop_refine and test-split tables (with the first release's
 #   columns), the accelerometer's loop table, the prose around every table, and the imu_odometry
-#   table's "VOT (rgb+depth, card)" column (still the first release's 1.97 / 3.17 / 0.85); the
+#   table's "VOT (rgb+depth, card)" column; the
 #   benchmarks (bench_vo.py, bench_episode.py) time the shipped VOT but write no record. The run
 #   prints this list again at the end. tests/vo_model/test_shipped_outputs.py and test_shipped.py
 #   are part of the release itself (results/long_ft/README.md, "Next in this sitting").
@@ -117,17 +118,19 @@ COMPARE_rgb="vot_tiny (invariant) on the same pairs"
 # ---------------------------------------------------------------------------------------------
 # Rows of the experiment tables, in each table's order.
 # ---------------------------------------------------------------------------------------------
-# results/experiments: its 21 VOT rows (table.json "rows"; README "The modality-drop experiment").
-# The table's four other rows (oracle, blind, wheel_imu, wheel_imu+accel) run no VOT and are left
-# as they are (table.json lists them under "stale": earlier episode code).
-EXPERIMENT_VOT_ROWS=(
-  "vo (inv)" "vo (inv) - rgb" "vo (inv) - depth"
-  "fused (inv)" "fused (inv) - rgb" "fused (inv) - depth"
-  "vo (noinv)" "vo (noinv) - rgb" "vo (noinv) - depth"
-  "fused (noinv)" "fused (noinv) - rgb" "fused (noinv) - depth"
+# results/experiments: its 21 VOT rows (table.json "rows"; README "The modality-drop experiment"),
+# the rows README and sims/run.py quote most first (a sitting cut short has those), then its four
+# rows without a VOT (oracle, blind, wheel_imu, wheel_imu+accel): --rerun-stale runs them only when
+# the episode code changed since their records (a release that changed it makes them stale too).
+# The table's row order is sims.experiments' own, whatever the order here.
+EXPERIMENT_ROWS=(
+  "fused+refine+accel (inv)" "vo (inv)" "fused (inv)" "fused+accel (inv)"
+  "fused (inv) - rgb" "fused (inv) - depth" "vo (inv) - rgb" "vo (inv) - depth"
+  "vo (noinv)" "fused (noinv)" "vo (noinv) - rgb" "vo (noinv) - depth"
+  "fused (noinv) - rgb" "fused (noinv) - depth"
   "vo (inv) - depth+rgb"
   "vo (noact)" "fused (noact)" "vo (depth)" "fused (depth)" "vo (rgb)" "fused (rgb)"
-  "fused+accel (inv)" "fused+refine+accel (inv)"
+  oracle blind wheel_imu "wheel_imu+accel"
 )
 # results/loop_refine: README.md line 978 (and results/loop_refine/table.json "rows").
 LOOP_REFINE_ROWS=(
@@ -218,7 +221,7 @@ STEPS=(
   "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval) and their copies results/claims/eval_<name>.json (duration not stated)"
   "refine|0|results/refine/{val,test}_341x192{,_at_170x96}{,_wheels}.json: the refinement started from vot_tiny on 600 pairs a split (no duration stated; the cards' 'ms a pair' columns, 110-250 ms at 341x192 and 30-55 ms at 170x96 per mode, suggest about half an hour for the eight)"
   "cards|0|vo_model/weights/MODEL_CARD.md and MODEL_CARD_vot_tiny_{noact,depth,rgb}.md from steps 4-5 (formatting only: seconds)"
-  "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes, then the whole table and README's experiment block (no README or commit states a duration; hours: results/mirror_ab/loop/table.json recorded 2632 s for 4 vo/fused rows x 100 episodes with 2 workers)"
+  "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes (and its 4 rows without a VOT where the episode code changed), then the whole table and README's experiment block (no README or commit states a duration; hours: results/mirror_ab/loop/table.json recorded 2632 s for 4 vo/fused rows x 100 episodes with 2 workers)"
   "claims|0|results/claims/claims.md and README's claims block, from results/experiments/table.json and the val evaluations (formatting only: seconds)"
   "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (duration not stated)"
   "test_split|0|results/test_split: 14 rows x 50 test episodes, seed 1 (duration not stated)"
@@ -346,11 +349,11 @@ ablation_card() {
 
 # 7. README "The modality-drop experiment" (the block between the experiment markers, README line
 #    778: --episodes 100 --workers 2 --readme README.md; val, seed 0, the defaults, as table.json
-#    "settings"); commits ef85809, c68f2fd, e8665ed (--order rows). The VOT rows only (a run with
-#    --rows writes a table of those rows alone), then the whole table from the log without running
-#    anything (--no-run keeps the four non-VOT rows as they are, as the current table.json does).
+#    "settings"); commits ef85809, c68f2fd, e8665ed (--order rows). Its 25 rows (a run with --rows
+#    writes a table of those rows alone), then the whole table from the log without running
+#    anything.
 step_experiments() {
-  experiments --episodes 100 --rows "${EXPERIMENT_VOT_ROWS[@]}" --out results/experiments
+  experiments --episodes 100 --rows "${EXPERIMENT_ROWS[@]}" --out results/experiments
   run "$PY" -m sims.experiments --episodes 100 --no-run --out results/experiments --readme README.md
 }
 
