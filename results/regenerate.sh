@@ -218,11 +218,11 @@ STEPS=(
   "data|0|prerequisite collections, only what is missing or unfinished: data/vo_val (4 000 val pairs at 80x40) and the refinement's 600 val / 600 test pairs at 341x192 (README 'Collecting VO training data': 44 000 pairs at 80x40 took 5.5 min with 2 workers)"
   "accel_calibration|1|[opt-in] results/accel_calibration/train.json: the accelerometer scale fit on 40 train episodes of fused+refine+accel (duration not stated)"
   "refine_floors|1|[opt-in] results/refine_floors/{rgbd,rgbd_depth_fit,depth,rgb}.json: the loop floors fitted on 40 train episodes per alignment mode (duration not stated)"
-  "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval) and their copies results/claims/eval_<name>.json (duration not stated)"
+  "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval; about 4 min for the five on 2 cores)"
   "refine|0|results/refine/{val,test}_341x192{,_at_170x96}{,_wheels}.json: the refinement started from vot_tiny on 600 pairs a split (no duration stated; the cards' 'ms a pair' columns, 110-250 ms at 341x192 and 30-55 ms at 170x96 per mode, suggest about half an hour for the eight)"
   "cards|0|vo_model/weights/MODEL_CARD.md and MODEL_CARD_vot_tiny_{noact,depth,rgb}.md from steps 4-5 (formatting only: seconds)"
   "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes (and its 4 rows without a VOT where the episode code changed), then the whole table and README's experiment block (no README or commit states a duration; hours: results/mirror_ab/loop/table.json recorded 2632 s for 4 vo/fused rows x 100 episodes with 2 workers)"
-  "claims|0|results/claims/claims.md and README's claims block, from results/experiments/table.json and the val evaluations (formatting only: seconds)"
+  "claims|0|results/claims/eval_<name>.json (copies of step 4's evaluations), results/claims/claims.md and README's claims block, from results/experiments/table.json and those copies (formatting only: seconds)"
   "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (duration not stated)"
   "test_split|0|results/test_split: 14 rows x 50 test episodes, seed 1 (duration not stated)"
   "consistency|0|results/consistency/*: 10 localizations x 30 val episodes, then README's consistency block (duration not stated)"
@@ -277,8 +277,9 @@ step_refine_floors() {
 
 # 4. The val evaluations the cards are written from and "The paper's claims" reads (README line
 #    1378; results/mirror_ab/README.md, "The released checkpoints' evaluations"; commits 185e280
-#    and c68f2fd). results/claims/eval_<name>.json are byte-identical copies of the mirror_ab
-#    files. The README's VO table ("The VO model") and the long_ft comparisons quote these files.
+#    and c68f2fd). Step 8 copies them to results/claims/eval_<name>.json (byte-identical), when
+#    it writes the claims from them, so that results/claims stays one release's until the
+#    experiment rows it reads have run again. The README's VO table ("The VO model") and the long_ft comparisons quote these files.
 #    UNKNOWN: --threads of the current files (not recorded; the command in results/mirror_ab/README.md
 #    lines 110-111 gives none, so none is given here).
 step_evals() {
@@ -287,9 +288,6 @@ step_evals() {
     # shellcheck disable=SC2086  # the subsets are separate words
     run "$PY" -m vo_model.evaluate --checkpoint "vo_model/weights/$name" --data "$VAL_DATA" \
       --modalities ${SUBSETS[$name]} --json "results/mirror_ab/eval_released_${name}_val.json"
-  done
-  for name in "${CHECKPOINTS[@]}"; do
-    run cp "results/mirror_ab/eval_released_${name}_val.json" "results/claims/eval_${name}.json"
   done
 }
 
@@ -361,6 +359,10 @@ step_experiments() {
 #    sims/experiments/claims.py's docstring (lines 4-7) with the files results/claims holds
 #    (vot_tiny_noinv's copy is not an input: the claims use inv, noact, depth, rgb); commit c68f2fd.
 step_claims() {
+  local name
+  for name in "${CHECKPOINTS[@]}"; do
+    run cp "results/mirror_ab/eval_released_${name}_val.json" "results/claims/eval_${name}.json"
+  done
   run "$PY" -m sims.experiments.claims --table results/experiments/table.json \
     --eval inv=results/claims/eval_vot_tiny.json noact=results/claims/eval_vot_tiny_noact.json \
            depth=results/claims/eval_vot_tiny_depth.json rgb=results/claims/eval_vot_tiny_rgb.json \
