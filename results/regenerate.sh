@@ -51,7 +51,7 @@
 #   table's "VOT (rgb+depth, card)" column; the
 #   benchmarks (bench_vo.py, bench_episode.py) time the shipped VOT but write no record. The run
 #   prints this list again at the end. tests/vo_model/test_shipped_outputs.py and test_shipped.py
-#   are part of the release itself (results/long_ft/README.md, "Next in this sitting").
+#   are part of a release itself: no step writes them.
 
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -218,10 +218,10 @@ STEPS=(
   "data|0|prerequisite collections, only what is missing or unfinished: data/vo_val (4 000 val pairs at 80x40) and the refinement's 600 val / 600 test pairs at 341x192 (README 'Collecting VO training data': 44 000 pairs at 80x40 took 5.5 min with 2 workers)"
   "accel_calibration|1|[opt-in] results/accel_calibration/train.json: the accelerometer scale fit on 40 train episodes of fused+refine+accel (duration not stated)"
   "refine_floors|1|[opt-in] results/refine_floors/{rgbd,rgbd_depth_fit,depth,rgb}.json: the loop floors fitted on 40 train episodes per alignment mode (duration not stated)"
-  "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval; about 4 min for the five on 2 cores)"
-  "refine|0|results/refine/{val,test}_341x192{,_at_170x96}{,_wheels}.json: the refinement started from vot_tiny on 600 pairs a split (no duration stated; the cards' 'ms a pair' columns, 110-250 ms at 341x192 and 30-55 ms at 170x96 per mode, suggest about half an hour for the eight)"
+  "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval; 1.5 min for the five on 2 cores in the last release's run)"
+  "refine|0|results/refine/{val,test}_341x192{,_at_170x96}{,_wheels}.json: the refinement started from vot_tiny on 600 pairs a split (9.4 min for the eight in the last release's run, 2 cores)"
   "cards|0|vo_model/weights/MODEL_CARD.md and MODEL_CARD_vot_tiny_{noact,depth,rgb}.md from steps 4-5 (formatting only: seconds)"
-  "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes (and its 4 rows without a VOT where the episode code changed), then the whole table and README's experiment block (no README or commit states a duration; hours: results/mirror_ab/loop/table.json recorded 2632 s for 4 vo/fused rows x 100 episodes with 2 workers)"
+  "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes (and its 4 rows without a VOT where the episode code changed), then the whole table and README's experiment block (hours: the last release's run did 14 of its 25 rows, 1 400 episodes, in 1 h 54 min with 2 workers; rows whose episodes fail run 500 steps an episode and take 14-18 min each)"
   "claims|0|results/claims/eval_<name>.json (copies of step 4's evaluations), results/claims/claims.md and README's claims block, from results/experiments/table.json and those copies (formatting only: seconds)"
   "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (duration not stated)"
   "test_split|0|results/test_split: 14 rows x 50 test episodes, seed 1 (duration not stated)"
@@ -277,9 +277,10 @@ step_refine_floors() {
 
 # 4. The val evaluations the cards are written from and "The paper's claims" reads (README line
 #    1378; results/mirror_ab/README.md, "The released checkpoints' evaluations"; commits 185e280
-#    and c68f2fd). Step 8 copies them to results/claims/eval_<name>.json (byte-identical), when
+#    and c68f2fd). Step 8 copies them to results/claims/eval_<name>.json (byte-identical) when
 #    it writes the claims from them, so that results/claims stays one release's until the
-#    experiment rows it reads have run again. The README's VO table ("The VO model") and the long_ft comparisons quote these files.
+#    experiment rows it reads have run again. The README's VO table ("The VO model") and the
+#    long_ft comparisons quote these files.
 #    UNKNOWN: --threads of the current files (not recorded; the command in results/mirror_ab/README.md
 #    lines 110-111 gives none, so none is given here).
 step_evals() {
