@@ -225,7 +225,7 @@ STEPS=(
   "claims|0|results/claims/eval_<name>.json (copies of step 4's evaluations), results/claims/claims.md and README's claims block, from results/experiments/table.json and those copies (formatting only: seconds)"
   "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (duration not stated)"
   "test_split|0|results/test_split: 14 rows x 50 test episodes, seed 1 (duration not stated)"
-  "consistency|0|results/consistency/*: 10 localizations x 30 val episodes, then README's consistency block (duration not stated)"
+  "consistency|0|results/consistency/*: 10 localizations x 30 val episodes, then README's consistency block (16 min on 2 workers in the current release's run)"
 )
 
 # 1. Prerequisite data ("Collecting VO training data"; results/mirror_ab/README.md line 9 and
