@@ -472,6 +472,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = [r for r in rows if any((r.name, e) in done for e in ids)]
     summaries = row_summaries(rows, done, ids)
     table = format_markdown(summaries, settings)
+    # What is stale now: a --rerun-stale run has replaced what it found, --keep-stale kept it.
+    stale = log.stale(rows, current)
     report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(), "stale": stale,
               "rows": summaries, "wall_time_s_this_run": time.perf_counter() - start}
     for name, text in (("table.json", json.dumps(report, indent=2) + "\n"), ("table.md", table)):

@@ -129,6 +129,7 @@ def test_a_resumed_run_says_when_other_code_produced_its_episodes(tmp_path, caps
     assert experiments.main(argv + ["--keep-stale"]) == 0  # kept, and the table says so
     assert json.loads((out / "table.json").read_text())["stale"] == {"oracle": 1}
     assert experiments.main(argv + ["--rerun-stale"]) == 0
+    assert json.loads((out / "table.json").read_text())["stale"] == {}  # run again, so current
     rerun = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()[1:]]
     assert rerun[-1]["provenance"]["code"] == code_fingerprint()
     assert experiments.main(argv) == 0  # the log's last word per episode is current now
