@@ -223,7 +223,7 @@ STEPS=(
   "cards|0|vo_model/weights/MODEL_CARD.md and MODEL_CARD_vot_tiny_{noact,depth,rgb}.md from steps 4-5 (formatting only: seconds)"
   "experiments|0|results/experiments: the 21 VOT rows of the modality-drop table x 100 val episodes (and its 4 rows without a VOT where the episode code changed), then the whole table and README's experiment block (hours: the last release's run did 14 of its 25 rows, 1 400 episodes, in 1 h 54 min with 2 workers; rows whose episodes fail run 500 steps an episode and take 14-18 min each)"
   "claims|0|results/claims/eval_<name>.json (copies of step 4's evaluations), results/claims/claims.md and README's claims block, from results/experiments/table.json and those copies (formatting only: seconds)"
-  "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (1 h 11 min on 2 workers in the current release's run)"
+  "loop_refine|0|results/loop_refine: 16 refined-loop rows x 100 val episodes (1 h 13 min on 2 workers in the current release's run)"
   "test_split|0|results/test_split: 14 rows x 50 test episodes, seed 1 (31 min on 2 workers in the current release's run)"
   "consistency|0|results/consistency/*: 10 localizations x 30 val episodes, then README's consistency block (16 min on 2 workers in the current release's run)"
 )

@@ -419,9 +419,9 @@ def main(argv: list[str] | None = None) -> int:
         log = _load_log(log_path, settings, rows)
     except ValueError as e:
         ap.error(str(e))
-    stale = log.stale(rows, current)
-    if stale:
-        what = ", ".join(f"{name}: {n}" for name, n in sorted(stale.items()))
+    found = log.stale(rows, current)
+    if found:
+        what = ", ".join(f"{name}: {n}" for name, n in sorted(found.items()))
         note = (f"{log_path}: episodes produced by other code or another checkpoint than this run's "
                 f"(code {code_fingerprint()}) -- {what}")
         if args.no_run or args.keep_stale:
@@ -472,9 +472,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = [r for r in rows if any((r.name, e) in done for e in ids)]
     summaries = row_summaries(rows, done, ids)
     table = format_markdown(summaries, settings)
-    # What is stale now: a --rerun-stale run has replaced what it found, --keep-stale kept it.
-    stale = log.stale(rows, current)
-    report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(), "stale": stale,
+    # What stays stale: --rerun-stale has replaced what it found, --keep-stale kept it.
+    report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(),
+              "stale": log.stale(rows, current),
               "rows": summaries, "wall_time_s_this_run": time.perf_counter() - start}
     for name, text in (("table.json", json.dumps(report, indent=2) + "\n"), ("table.md", table)):
         atomic_write(out / name, text)
