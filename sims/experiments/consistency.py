@@ -12,7 +12,10 @@ frame, using the estimator's own covariance over (x, y, yaw):
   95 % band, chi2.ppf(0.025, 3n)/n .. chi2.ppf(0.975, 3n)/n (`fusion.metrics.chi2_band`): the
   share of steps inside the band, and the shares above and below it;
 - per axis, the share of all steps whose error lies within 2 sigma (0.954 for a consistent
-  estimate).
+  estimate);
+- per episode ("per_episode"): its steps, mean and largest NEES, its share of the NEES summed over
+  all episodes and steps, its 2-sigma shares and its final error, so that an averaged NEES above
+  the band can be traced to the episodes that carry it (the run prints the three largest).
 
 Writes OUT/consistency.json and OUT/nees.png (the averaged NEES over steps with its band).
 Errors repeat from step to step in a closed loop, so the averaged NEES of a few episodes is a
@@ -64,6 +67,7 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
     length = max(len(e) for e, _ in runs)
     eps = np.full((len(runs), length), np.nan)
     inside2 = []
+    per_episode = []
     for j, (err, cov) in enumerate(runs):
         if len(err) != len(cov):
             raise ValueError(f"runs[{j}]: {len(err)} errors but {len(cov)} covariances")
@@ -72,6 +76,12 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
         eps[j, 1:len(err)] = nees(err[1:], cov[1:])
         sd = np.sqrt(np.diagonal(cov[1:], axis1=1, axis2=2))
         inside2.append(np.abs(err[1:]) <= 2.0 * sd)
+        per_episode.append({"run": j, "steps": len(err) - 1,
+                            "nees_mean": float(np.mean(eps[j, 1:len(err)])),
+                            "nees_max": float(np.max(eps[j, 1:len(err)])),
+                            "nees_sum": float(np.sum(eps[j, 1:len(err)])),
+                            "two_sigma": [float(v) for v in inside2[-1].mean(axis=0)],
+                            "final_error": [float(v) for v in err[-1]]})
     count = np.sum(np.isfinite(eps), axis=0)
     steps = np.nonzero(count)[0]
     if not len(steps):
@@ -79,6 +89,9 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
     mean = np.array([np.nanmean(eps[:, k]) for k in steps])
     band = np.array([chi2_band(3, int(count[k]), confidence) for k in steps])
     within = np.concatenate(inside2)
+    total = sum(e["nees_sum"] for e in per_episode)
+    for e in per_episode:
+        e["nees_share"] = e.pop("nees_sum") / total if total > 0 else 0.0
     return {
         "episodes": len(runs), "steps": int(np.sum(count)),
         "nees_mean": float(np.nanmean(eps)), "nees_median": float(np.nanmedian(eps)),
@@ -88,6 +101,7 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
         "two_sigma": [float(v) for v in within.mean(axis=0)],
         "per_step": {"step": steps.tolist(), "episodes": count[steps].tolist(),
                      "nees_mean": mean.tolist(), "band": band.tolist()},
+        "per_episode": per_episode,
     }
 
 
@@ -204,6 +218,9 @@ def main(argv: list[str] | None = None) -> int:
     runs = [(start_frame_errors(r.start, r.true_path, r.est_path), r.est_cov) for r in results]
     success = [r.metrics.success for r in results]
     report = consistency(runs)
+    for e in report["per_episode"]:
+        e["episode_id"] = results[e["run"]].episode_id
+        e["success"] = bool(results[e["run"]].metrics.success)
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
             + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors]
             + ("+bg" if spec.refine_background else "") + ("+travel" if spec.refine_travel else ""))
@@ -219,6 +236,11 @@ def main(argv: list[str] | None = None) -> int:
           f"averaged NEES inside its 95 % band on {100 * report['band_inside']:.0f} % of steps "
           f"(above {100 * report['band_above']:.0f} %, below {100 * report['band_below']:.0f} %); "
           f"within 2 sigma x {x:.2f}, y {y:.2f}, yaw {yaw:.2f}")
+    for e in sorted(report["per_episode"], key=lambda e: -e["nees_share"])[:3]:
+        ex, ey, eyaw = e["final_error"]
+        print(f"  episode {e['episode_id']}: {100 * e['nees_share']:.0f} % of the summed NEES, mean "
+              f"{e['nees_mean']:.2f}, max {e['nees_max']:.1f} over {e['steps']} steps; final error "
+              f"{ex:+.3f} / {ey:+.3f} m, {np.degrees(eyaw):+.2f} deg; success {e['success']}")
     print(f"wrote {out / 'consistency.json'} and {out / 'nees.png'}")
     return 0
 

@@ -49,6 +49,11 @@ def test_hand_computed_two_episodes_of_different_length():
     assert r["band_inside"] == 0.5 and r["band_above"] == 0.5 and r["band_below"] == 0.0
     assert r["nees_mean"] == pytest.approx(18.0 / 3)
     assert r["two_sigma"] == [1.0, 2 / 3, 1.0]  # the 4-sigma y error is the one outside
+    pa, pb = r["per_episode"]
+    assert (pa["run"], pa["steps"], pa["nees_mean"], pa["nees_max"]) == (0, 2, 8.5, 16.0)
+    assert pa["nees_share"] == pytest.approx(17 / 18) and pb["nees_share"] == pytest.approx(1 / 18)
+    assert pa["two_sigma"] == [1.0, 0.5, 1.0] and pa["final_error"] == [0.0, 4.0, 0.0]
+    assert (pb["run"], pb["steps"], pb["nees_mean"], pb["final_error"]) == (1, 1, 1.0, [0.0, 0.0, 1.0])
 
 
 def test_start_frame_errors_rotate_into_the_start_frame():
@@ -65,8 +70,12 @@ def test_cli_writes_report_and_refuses_bad_arguments(tmp_path, capsys):
     rep = json.loads((out / "consistency.json").read_text())
     assert rep["localization"] == "wheel_imu" and rep["episodes"] == 1
     assert 1 <= rep["steps"] <= 8 and len(rep["two_sigma"]) == 3
+    (ep,) = rep["per_episode"]
+    assert ep["steps"] == rep["steps"] and ep["nees_share"] == pytest.approx(1.0)
+    assert isinstance(ep["episode_id"], int) and isinstance(ep["success"], bool)
     assert (out / "nees.png").stat().st_size > 5_000
-    assert "NEES mean" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "NEES mean" in printed and f"episode {ep['episode_id']}: 100 % of the summed NEES" in printed
     for argv in (["--episodes", "0"], ["--mode", "oracle"]):
         with pytest.raises(SystemExit) as exc:
             main(argv + ["--out", str(out)])
