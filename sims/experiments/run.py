@@ -64,11 +64,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fused: extra covariance on each refined step (sims.localization.refined."
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
-                         "far off), none keeps the pair-level covariance. Default auto, which is none: with "
-                         "the accelerometer's scale-factor state fused+refine+accel is honest without floors "
-                         "(30 val episodes: averaged NEES in its band on 82 %% of steps, each axis within 2 "
-                         "sigma on >= 89 %%; the depth-fit floors made it conservative, NEES 2.3, and cost "
-                         "S 1.00 -> 0.99 on 100), and without the accelerometer they cost S 0.95 -> 0.89")
+                         "far off), none keeps the pair-level covariance. Default auto, which is none. With "
+                         "the accelerometer, 30 val episodes without floors: averaged NEES in its band on 77 %% "
+                         "of steps in the background (below it on the rest: conservative) and 73 %% inline "
+                         "(90 %% of the steps at which two or more episodes run; one stuck episode carries "
+                         "the rest), each axis within 2 sigma on >= 89 %%; the depth-fit floors: 85 %% "
+                         "inline, NEES 2.24, S 0.99 either way on 100 (results/consistency, "
+                         "results/loop_refine). Without the accelerometer they cost S 0.99 -> 0.92")
     ap.add_argument("--refine-rgb-only", action="store_true",
                     help="fused: also align frame pairs without depth (depth dropped or failed) "
                          "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
