@@ -74,8 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--refine-rgb-only", action="store_true",
                     help="fused: also align frame pairs without depth (depth dropped or failed) "
                          "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
-                         "as it is (100 val episodes with depth dropped: S 0.82 without the alignment, "
-                         "0.79 with it)")
+                         "as it is (100 val episodes with depth dropped, with the accelerometer and no compass: S "
+                         "0.81 without the alignment, 0.69 with it; results/loop_refine)")
     ap.add_argument("--refine-depth-start", action="store_true",
                     help="fused: start each RGB-D alignment from the VOT on depth alone (about 3 ms a step "
                          "less; where the alignment fails its check the VOT runs again on both "
@@ -102,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     accel.add_argument("--accel", dest="accel", action="store_true", default=None,
                        help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
                             "every action boundary (the default, with the base's calibrated scale prior: S "
-                            "0.22 -> 0.75 for wheel_imu, 0.66 -> 0.82 for fused --no-refine, 0.95 -> 1.00 for "
-                            "fused on the 100 val episodes; the other modes ignore it)")
+                            "0.22 -> 0.75 for wheel_imu and 0.80 -> 0.90 for fused --no-refine on the 100 val "
+                            "episodes; fused with the refinement 0.99 either way, goal error 0.08 -> 0.05 m, "
+                            "inline; the other modes ignore it)")
     accel.add_argument("--no-accel", dest="accel", action="store_false",
                        help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
@@ -207,8 +208,9 @@ def main(argv: list[str] | None = None) -> int:
             return False
         if args.accel is not None:
             return args.accel
-        # Measured on the 100 fixed val episodes (README, "The accelerometer"): wheel_imu 0.22 ->
-        # 0.75, fused 0.66 -> 0.82, fused+refine 0.95 -> 1.00.
+        # Measured on the 100 fixed val episodes (README, "The modality-drop experiment" and
+        # results/loop_refine): wheel_imu 0.22 -> 0.75, fused 0.80 -> 0.90, fused+refine 0.99 -> 0.99
+        # with the goal error 0.08 -> 0.05 m.
         return True
 
     def floors(mode: LocalizationMode) -> str:
