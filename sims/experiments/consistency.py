@@ -73,13 +73,13 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
             raise ValueError(f"runs[{j}]: {len(err)} errors but {len(cov)} covariances")
         if len(err) < 2:
             continue
-        eps[j, 1:len(err)] = nees(err[1:], cov[1:])
+        run_nees = nees(err[1:], cov[1:])
+        eps[j, 1:len(err)] = run_nees
         sd = np.sqrt(np.diagonal(cov[1:], axis1=1, axis2=2))
         inside2.append(np.abs(err[1:]) <= 2.0 * sd)
-        per_episode.append({"run": j, "steps": len(err) - 1,
-                            "nees_mean": float(np.mean(eps[j, 1:len(err)])),
-                            "nees_max": float(np.max(eps[j, 1:len(err)])),
-                            "nees_sum": float(np.sum(eps[j, 1:len(err)])),
+        per_episode.append({"run": j, "steps": len(err) - 1, "nees_mean": float(np.mean(run_nees)),
+                            "nees_max": float(np.max(run_nees)),
+                            "nees_share": float(np.sum(run_nees)),  # divided by the total below
                             "two_sigma": [float(v) for v in inside2[-1].mean(axis=0)],
                             "final_error": [float(v) for v in err[-1]]})
     count = np.sum(np.isfinite(eps), axis=0)
@@ -89,9 +89,9 @@ def consistency(runs: list[tuple[np.ndarray, np.ndarray]], confidence: float = 0
     mean = np.array([np.nanmean(eps[:, k]) for k in steps])
     band = np.array([chi2_band(3, int(count[k]), confidence) for k in steps])
     within = np.concatenate(inside2)
-    total = sum(e["nees_sum"] for e in per_episode)
+    total = float(np.nansum(eps))
     for e in per_episode:
-        e["nees_share"] = e.pop("nees_sum") / total if total > 0 else 0.0
+        e["nees_share"] = e["nees_share"] / total if total > 0 else 0.0
     return {
         "episodes": len(runs), "steps": int(np.sum(count)),
         "nees_mean": float(np.nanmean(eps)), "nees_median": float(np.nanmedian(eps)),
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     report = consistency(runs)
     for e in report["per_episode"]:
         e["episode_id"] = results[e["run"]].episode_id
-        e["success"] = bool(results[e["run"]].metrics.success)
+        e["success"] = bool(success[e["run"]])
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
             + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors]
             + ("+bg" if spec.refine_background else "") + ("+travel" if spec.refine_travel else ""))

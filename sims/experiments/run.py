@@ -208,9 +208,7 @@ def main(argv: list[str] | None = None) -> int:
             return False
         if args.accel is not None:
             return args.accel
-        # Measured on the 100 fixed val episodes (README, "The modality-drop experiment" and
-        # results/loop_refine): wheel_imu 0.22 -> 0.75, fused 0.80 -> 0.90, fused+refine 0.99 -> 0.99
-        # with the goal error 0.08 -> 0.05 m.
+        # On by default: --accel's help has the figures that decided it.
         return True
 
     def floors(mode: LocalizationMode) -> str:
