@@ -65,8 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
                          "far off), none keeps the pair-level covariance. Default auto, which is none. With "
-                         "the accelerometer, 30 val episodes without floors: averaged NEES in its band on 77 %% "
-                         "of steps in the background (below it on the rest: conservative) and 73 %% inline "
+                         "the accelerometer, 30 val episodes without floors: averaged NEES in its band on 91 %% "
+                         "of steps in the background with the wheels' travel (the default; 77 %% without "
+                         "the travel, below the band on the rest: conservative) and 73 %% inline "
                          "(90 %% of the steps at which two or more episodes run; one stuck episode carries "
                          "the rest), each axis within 2 sigma on >= 89 %%; the depth-fit floors: 85 %% "
                          "inline, NEES 2.24, S 0.99 either way on 100 (results/consistency, "
@@ -88,11 +89,19 @@ def build_parser() -> argparse.ArgumentParser:
                          "stamps (one step late; the estimator replays it in order): the step then costs "
                          "about the plain VOT's on two cores (bench_episode 1.44x the oracle episode "
                          "against 2.15x), with the same navigation on 100 val episodes")
-    ap.add_argument("--refine-travel", action="store_true",
-                    help="fused: give the alignment of each FORWARD step without a collision the length of the "
-                         "translation the wheels measured, which passes a correction the VOT's start is too far "
-                         "from and picks among a striped wall's sideways aliases (test pairs: FORWARD 0.23 cm "
-                         "against 0.30; in the loop no gain on 100 val episodes, hence opt-in)")
+    travel = ap.add_mutually_exclusive_group()
+    travel.add_argument("--refine-travel", dest="refine_travel", action="store_true", default=None,
+                        help="fused: give the alignment of each FORWARD step without a collision the length of "
+                             "the translation the wheels measured, which passes a correction the VOT's start is "
+                             "too far from and picks among a striped wall's sideways aliases (the default with "
+                             "the refinement: test pairs FORWARD 0.23 cm against 0.28; in the background, 30 val "
+                             "episodes, averaged NEES in its band on 91 %% of steps against 77 %%, 2 sigma "
+                             "0.96 / 0.97 / 0.98; S 0.99 on 100 val episodes either way, 1.00 against 0.98 with RGB "
+                             "dropped on 50 test episodes; results/consistency, results/loop_refine, "
+                             "results/test_split)")
+    travel.add_argument("--no-refine-travel", dest="refine_travel", action="store_false",
+                        help="fused: align without the wheels' travel (the experiment table's rows without "
+                             "+travel)")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
@@ -141,7 +150,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--refine-rgb-only needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_depth_start and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-depth-start needs fused among --localization, with the refinement (no --no-refine)")
-    if args.refine_travel and (args.no_refine or LocalizationMode.FUSED not in modes):
+    if args.refine_travel is True and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-travel needs fused among --localization, with the refinement (no --no-refine)")
     if args.refine_inline and (args.no_refine or LocalizationMode.FUSED not in modes):
         ap.error("--refine-inline needs fused among --localization, with the refinement (no --no-refine)")
@@ -212,10 +221,9 @@ def main(argv: list[str] | None = None) -> int:
         return True
 
     def floors(mode: LocalizationMode) -> str:
-        # auto is none (README, "Fused with the geometric refinement"): with the accelerometer the
-        # refined steps' own covariance is honest in the loop (averaged NEES in band on 82 % of
-        # steps on 30 val episodes), the depth-fit floors only made it conservative (NEES 2.3) for
-        # one episode less (S 1.00 -> 0.99 on 100); without the accelerometer they cost 0.95 -> 0.89.
+        # auto is none (README, "Fused with the geometric refinement"): with the accelerometer, in
+        # the background and with the wheels' travel, the refined steps' own covariance is honest in
+        # the loop; --refine-floors' help has the figures.
         if mode is not LocalizationMode.FUSED or args.no_refine or args.refine_floors == "auto":
             return "none"
         return args.refine_floors
@@ -227,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                                            refine_depth_start=args.refine_depth_start and mode is LocalizationMode.FUSED,
                                            refine_background=(not args.refine_inline and not args.no_refine
                                                               and mode is LocalizationMode.FUSED),
-                                           refine_travel=(args.refine_travel and not args.no_refine
+                                           refine_travel=(args.refine_travel is not False and not args.no_refine
                                                           and mode is LocalizationMode.FUSED),
                                            compass=args.compass if mode is LocalizationMode.FUSED else CompassUse.OFF),
                          faults, config, max_steps=args.max_steps)

@@ -95,7 +95,9 @@ def test_refine_rgb_only_aligns_when_depth_is_dropped(tmp_path):
     assert run_cli.main(common + ["--refine-rgb-only", "--out", str(tmp_path / "rgb")]) == 0
     default, rgb = (json.loads((tmp_path / d / "results.json").read_text())["episodes_detail"][0]
                     for d in ("default", "rgb"))
-    assert default["health"]["refine"] == {"accepted": 0, "rejected": 0, "late": 0}
+    # the wheels' travel is on by default, and with nothing aligned no alignment got one
+    assert default["health"]["refine"] == {"accepted": 0, "rejected": 0, "late": 0,
+                                           "travel": {"given": 0, "overruled": 0, "switched": 0, "refused": 0}}
     counts = rgb["health"]["refine"]
     assert 5 <= counts["accepted"] + counts["rejected"] <= rgb["num_steps"]
 
@@ -156,6 +158,7 @@ def test_compass_fuses_headings_without_depth_by_default(tmp_path):
                                   ["--refine-depth-start", "--no-refine"], ["--compass", "always", "--localization", "vo"],
                                   ["--refine-inline", "--no-refine"], ["--refine-inline", "--localization", "vo"],
                                   ["--refine-travel", "--no-refine"], ["--refine-travel", "--localization", "vo"],
+                                  ["--refine-travel", "--no-refine-travel"],
                                   ["--compass", "sometimes"]])
 def test_bad_arguments_exit_2(args, tmp_path, capsys, monkeypatch):
     """In this process (the script's entry point is run once below): each argument set is an
@@ -171,8 +174,8 @@ def test_bad_arguments_exit_2(args, tmp_path, capsys, monkeypatch):
 
 
 def test_refine_travel_reaches_the_fused_episodes_only(tmp_path, monkeypatch):
-    """--refine-travel sets LocalizerSpec.refine_travel on the fused episodes (not on the others);
-    without it no episode has it."""
+    """The wheels' travel is on by default for the fused episodes that refine (not for the others);
+    --refine-travel says so explicitly, --no-refine-travel and --no-refine turn it off."""
     seen = {}
 
     def capture(tasks, *a, **k):
@@ -180,11 +183,13 @@ def test_refine_travel_reaches_the_fused_episodes_only(tmp_path, monkeypatch):
         raise SystemExit(0)
 
     monkeypatch.setattr(run_cli, "run_tasks", capture)
-    for extra in (["--refine-travel"], []):
+    for extra in ([], ["--refine-travel"], ["--no-refine-travel"], ["--no-refine"]):
         with pytest.raises(SystemExit):
             run_cli.main(["--episodes", "1", "--localization", "oracle", "fused", *extra, "--out", str(tmp_path)])
     assert seen[0] == [("oracle", False), ("fused", True)]
-    assert seen[1] == [("oracle", False), ("fused", False)]
+    assert seen[1] == [("oracle", False), ("fused", True)]
+    assert seen[2] == [("oracle", False), ("fused", False)]
+    assert seen[3] == [("oracle", False), ("fused", False)]
 
 
 def test_bad_arguments_exit_2_from_the_script(tmp_path):
