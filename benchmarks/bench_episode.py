@@ -1,7 +1,8 @@
 """End-to-end cost of VO in the loop: one full 500-step episode with the shipped VOT and the EKF,
 with each VOT increment refined by dense RGB-D alignment and the accelerometer fused
 (`fused+refine+accel`, aligned before the policy acts; `+bg`: the alignment in a child process while
-the robot acts, fused one step late, `refine_background`, what `sims/run.py` runs; `+dstart`: the
+the robot acts, fused one step late, `refine_background`; `+travel`: each FORWARD alignment given
+the wheels' travel as well, `refine_travel`, what `sims/run.py` runs; `+dstart`: the
 alignment started from the VOT on depth alone, `refine_depth_start`), with the refinement alone (`fused+refine`) and
 without (`fused`), and with the raw VOT (`vo`), and with depth dropped with and without the
 Manhattan-world compass (`-depth`; the RGB-only pairs are not aligned, the compass reads every
@@ -42,7 +43,9 @@ NO_DEPTH = Faults(drop=frozenset({Modality.DEPTH}))
 MODES = {"oracle": (LocalizerSpec(LocalizationMode.ORACLE), NO_FAULTS),
          "fused+refine+accel": (LocalizerSpec(LocalizationMode.FUSED, accel=True), NO_FAULTS),
          "fused+refine+accel+bg": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_background=True),
-                                   NO_FAULTS),  # sims/run.py's fused
+                                   NO_FAULTS),
+         "fused+refine+accel+bg+travel": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_background=True,
+                                                        refine_travel=True), NO_FAULTS),  # sims/run.py's fused
          "fused+refine+accel+dstart": (LocalizerSpec(LocalizationMode.FUSED, accel=True, refine_depth_start=True),
                                        NO_FAULTS),
          "fused+refine": (LocalizerSpec(LocalizationMode.FUSED), NO_FAULTS),
