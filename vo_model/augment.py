@@ -2,8 +2,14 @@
 
 - Time swap (Zhao et al. 2021): the pair (t1, t) with the opposite turn has the SE(2) inverse label.
   Only for turns: the reverse of FORWARD is not an action.
-- Horizontal mirror: flipping the images left-right mirrors the world about the x-z plane:
-  y -> -y, yaw -> -yaw, LEFT <-> RIGHT; a covariance transforms as M C M, M = diag(1, -1, -1).
+- Horizontal mirror: flipping the images left-right about the column of the optical axis mirrors
+  the world about the x-z plane: y -> -y, yaw -> -yaw, LEFT <-> RIGHT; a covariance transforms as
+  M C M, M = diag(1, -1, -1). The axis is where the renderer puts it (`MirrorAxis`): pybullet's
+  TinyRenderer casts pixel column j through image coordinate j, not j + 0.5, so its optical axis
+  is at column W/2 (row H/2 - 1), half a pixel off the array's centre (W - 1)/2. A plain array
+  flip moves the mirrored image's optical axis a whole pixel away from the real images'; a
+  model trained on both then reads the difference as motion (turns' dx biased by +-0.4 cm at
+  80x40, opposite for LEFT and RIGHT).
 All functions return new tensors and leave their inputs unchanged.
 
 A mirror is exact for the geometry but not for the robot: it mirrors the actuation noise too. Where
@@ -21,7 +27,7 @@ import torch
 
 from . import se2_torch
 
-__all__ = ["swap_pairs", "mirror", "mirror_increment", "mirror_mask", "MirrorMode",
+__all__ = ["swap_pairs", "mirror", "mirror_increment", "mirror_mask", "MirrorMode", "MirrorAxis",
            "OPPOSITE_ACTION", "turn_mask"]
 
 # STOP and FORWARD map to themselves, LEFT <-> RIGHT.
@@ -55,8 +61,28 @@ def swap_pairs(batch: Mapping[str, torch.Tensor], index: torch.Tensor) -> dict[s
     return out
 
 
-def mirror(batch: Mapping[str, torch.Tensor], mask: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Mirror the samples where `mask` (B,) bool is true; the others are copied unchanged."""
+class MirrorAxis(str, Enum):
+    """The image column a horizontal mirror reflects about."""
+
+    PRINCIPAL_POINT = "principal_point"  # column W/2, this simulator's optical axis: exact
+    IMAGE_CENTRE = "image_centre"  # column (W - 1)/2, a plain array flip (the sittings before it)
+
+
+def _flip_columns(v: torch.Tensor, axis: MirrorAxis) -> torch.Tensor:
+    """Images (B, H, W, ...) reflected left-right about `axis`: column j reads column 2c - j."""
+    flipped = v.flip(2)
+    if axis is MirrorAxis.IMAGE_CENTRE:
+        return flipped
+    # c = W/2: column j reads W - j, i.e. the flipped array moved right by one column; column 0
+    # would read column W, outside the image, and repeats its neighbour instead.
+    return torch.cat([flipped[:, :, :1], flipped[:, :, :-1]], 2)
+
+
+def mirror(batch: Mapping[str, torch.Tensor], mask: torch.Tensor,
+           axis: MirrorAxis | str = MirrorAxis.PRINCIPAL_POINT) -> dict[str, torch.Tensor]:
+    """Mirror the samples where `mask` (B,) bool is true, the images about the column `axis`
+    (see the module docstring); the others are copied unchanged."""
+    axis = MirrorAxis(axis)
     out: dict[str, torch.Tensor] = {}
     for key, v in batch.items():
         if v is None:
@@ -64,9 +90,9 @@ def mirror(batch: Mapping[str, torch.Tensor], mask: torch.Tensor) -> dict[str, t
             continue
         m = mask.to(v.device)
         if key.startswith("rgb_"):  # (B, H, W, 3)
-            out[key] = torch.where(m[:, None, None, None], v.flip(2), v)
+            out[key] = torch.where(m[:, None, None, None], _flip_columns(v, axis), v)
         elif key.startswith("depth_"):  # (B, H, W)
-            out[key] = torch.where(m[:, None, None], v.flip(2), v)
+            out[key] = torch.where(m[:, None, None], _flip_columns(v, axis), v)
         elif key == "action":
             out[key] = torch.where(m, OPPOSITE_ACTION.to(v.device)[v.long()].to(v.dtype), v)
         elif key == "delta":

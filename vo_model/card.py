@@ -149,7 +149,10 @@ def render(checkpoint: str, eval_res: dict[str, Any], compare: dict[str, dict[st
     if "elapsed_s" in ts:
         lines.append(f"- training time: {ts['elapsed_s'] / 60:.1f} min of wall clock on a 2-core CPU")
     lines.append(f"- modality subsets per batch: {tc.get('modality_probs', '?')}; geometric invariance "
-                 f"(swapped turns): {tc.get('invariance', '?')}; mirror augmentation: {tc.get('mirror', '?')}")
+                 f"(swapped turns): {tc.get('invariance', '?')}; mirror augmentation: {tc.get('mirror', '?')}"
+                 # sittings before the choice flipped the array about its centre
+                 + (f" about the {tc.get('mirror_axis', 'image_centre')} column"
+                    if tc.get('mirror', 'none') not in ('none', False) else ""))
     lines += [f"- {n}" for n in notes]
     lines += ["", "## Evaluation (held-out val scenes)", "", markdown_table(eval_res), ""]
     lines += ["## Release targets", "", "| target | measured | met |", "|---|---|---|"]

@@ -28,7 +28,7 @@ from .data import VODataset
 from .iterative import iterate
 from .model import VOT
 
-__all__ = ["evaluate", "calibration_metrics", "markdown_table", "main"]
+__all__ = ["evaluate", "calibration_metrics", "markdown_table", "shift_columns", "main"]
 
 # Name of the empty modality subset: the action token alone (the paper's "blind + act").
 NO_IMAGES = "none"
@@ -138,6 +138,23 @@ def markdown_table(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def shift_columns(images: np.ndarray, columns: float) -> np.ndarray:
+    """Images (N, H, W, ...) with their content moved left by `columns` (fractional: linear
+    interpolation; columns beyond the edge repeat it): column j reads column j + `columns`. A
+    diagnostic: it moves the optical axis of every frame to another column (see
+    vo_model.augment.MirrorAxis). uint8 images stay uint8 (rounded)."""
+    width = images.shape[2]
+    src = np.clip(np.arange(width, dtype=np.float64) + columns, 0, width - 1)
+    j0 = np.floor(src).astype(int)
+    j1 = np.minimum(j0 + 1, width - 1)
+    w = (src - j0).reshape((1, 1, width) + (1,) * (images.ndim - 3))
+    x = images.astype(np.float64)
+    out = x[:, :, j0] * (1 - w) + x[:, :, j1] * w
+    if images.dtype == np.uint8:
+        return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    return out.astype(images.dtype)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m vo_model.evaluate", description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", required=True, help="checkpoint path (with or without suffix)")
@@ -153,7 +170,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--iterations", type=int, default=1,
                     help="passes of the iterated pre-warp (vo_model.iterative); 1: plain forward")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    ap.add_argument("--shift-columns", type=float, default=0.0, metavar="S",
+                    help="diagnostic: move every frame's content left by S columns (fractional: "
+                         "interpolated) before the model sees it, i.e. its optical axis from column W/2 "
+                         "to W/2 - S; 0.5 puts it at the array's centre (vo_model.augment.MirrorAxis)")
     args = ap.parse_args(argv)
+    if not math.isfinite(args.shift_columns) or abs(args.shift_columns) > 4:
+        ap.error("--shift-columns must be within [-4, 4]")
     if args.iterations < 1:
         ap.error("--iterations must be >= 1")
     if args.threads is not None:
@@ -161,6 +184,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     model, _ = load_checkpoint(args.checkpoint, map_location=args.device)
     data = VODataset.load(args.data, model.config.frame_width, model.config.frame_height,
                           limit=args.limit)
+    if args.shift_columns:
+        for key in [k for k in data.arrays if k.startswith(("rgb_", "depth_"))]:
+            data.arrays[key] = shift_columns(data.arrays[key], args.shift_columns)
     subsets = None if args.modalities is None else [
         () if sub == NO_IMAGES else tuple(sub.split(",")) for sub in args.modalities]
     try:
@@ -168,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    res["shift_columns"] = args.shift_columns
     print(markdown_table(res))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .augment import MirrorMode, mirror, mirror_mask, swap_pairs, turn_mask
+from .augment import MirrorAxis, MirrorMode, mirror, mirror_mask, swap_pairs, turn_mask
 from .checkpoint import checkpoint_paths, load_checkpoint, load_training_state, save_checkpoint
 from .config import CONFIG_NAMES, IMAGE_MODALITIES, VECTOR_MODALITIES, VOConfig, named_config
 from .data import VODataset, pooled_target_stats
@@ -65,6 +65,9 @@ class TrainConfig:
     # the shipped checkpoints' recipe) or none. A mirror also mirrors the actuation noise, so "all"
     # trains FORWARD on a noise distribution symmetric in dy and dyaw, which the robot's is not.
     mirror: MirrorMode | bool = MirrorMode.TURNS
+    # The column the mirror reflects about (vo_model.augment.MirrorAxis): the renderer's optical
+    # axis; configs written before the choice existed flipped the array about its centre.
+    mirror_axis: MirrorAxis | str = MirrorAxis.PRINCIPAL_POINT
     norm_batches: int = 50  # batches that set the input normalisation before training
     time_budget_min: float | None = None
     checkpoint_every_min: float = 5.0  # mid-epoch resumable checkpoints, so a kill loses little
@@ -81,6 +84,11 @@ class TrainConfig:
         except ValueError:
             raise ValueError(f"mirror: expected one of {[m.value for m in MirrorMode]}, got "
                              f"{self.mirror!r}") from None
+        try:
+            self.mirror_axis = MirrorAxis(self.mirror_axis)
+        except ValueError:
+            raise ValueError(f"mirror_axis: expected one of {[m.value for m in MirrorAxis]}, got "
+                             f"{self.mirror_axis!r}") from None
 
     def weights(self) -> LossWeights:
         d = dict(self.loss)
@@ -312,7 +320,7 @@ def _train_epoch(run: _Run, train_data: TrainData) -> tuple[dict[str, float], in
         if tcfg.mirror is not MirrorMode.NONE:
             # drawn for the whole global batch, so every rank's part is what one process would draw
             flip = torch.from_numpy(rank_part(rng.random(bsz) < 0.5, ctx)).to(device)
-            batch = mirror(batch, mirror_mask(flip, batch["action"], tcfg.mirror))
+            batch = mirror(batch, mirror_mask(flip, batch["action"], tcfg.mirror), tcfg.mirror_axis)
         lr = lr_at(gstep, run.total_steps, tcfg.lr, tcfg.warmup_frac)
         for g in run.opt.param_groups:
             g["lr"] = lr
@@ -450,6 +458,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "mirror would average away), of every action (all: the shipped "
                          "checkpoints' recipe) or none")
     ap.add_argument("--no-mirror", action="store_true", help="the same as --mirror none")
+    ap.add_argument("--mirror-axis", choices=[a.value for a in MirrorAxis], default=MirrorAxis.PRINCIPAL_POINT.value,
+                    help="the image column the mirror reflects about: principal_point (default), column W/2, "
+                         "where this simulator's renderer puts the optical axis, so the mirrored pair is "
+                         "what the mirrored world renders; image_centre, column (W-1)/2, a plain array flip "
+                         "(the sittings of the checkpoints shipped so far; with it the turns' dx is biased "
+                         "by +-0.4 cm, opposite for LEFT and RIGHT)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--modality-probs", type=_parse_probs, default=dict(PAPER_MODALITY_PROBS),
                     help="e.g. rgb:0.2,depth:0.3,rgb+depth:0.5")
@@ -530,6 +544,7 @@ def _run(args: argparse.Namespace, ctx: DistContext, device: str) -> int:
                        weight_decay=args.weight_decay, seed=args.seed,
                        modality_probs=args.modality_probs, invariance=not args.no_invariance,
                        mirror=MirrorMode.NONE if args.no_mirror else MirrorMode(args.mirror),
+                       mirror_axis=MirrorAxis(args.mirror_axis),
                        time_budget_min=args.time_budget,
                        device=device, loss=loss)
     if not quiet:

@@ -46,12 +46,12 @@ def test_swapped_pair_labels_are_the_inverse():
 def test_mirror_labels_and_images():
     b = fake_batch(4)
     mask = torch.tensor([True, False, True, False])
-    m = mirror(b, mask)
+    m = mirror(b, mask, "image_centre")  # the plain array flip (the principal point's: test_mirror_axis)
     assert torch.equal(m["rgb_t"][0], b["rgb_t"][0].flip(1))
     assert torch.equal(m["rgb_t"][1], b["rgb_t"][1])
     assert torch.allclose(m["delta"][0], b["delta"][0] * torch.tensor([1.0, -1.0, -1.0]))
     assert m["action"].tolist() == [1, 2, 2, 1]  # FORWARD stays, RIGHT (3) at index 2 -> LEFT
-    assert torch.equal(mirror(m, mask)["depth_t1"], b["depth_t1"])
+    assert torch.equal(mirror(m, mask, "image_centre")["depth_t1"], b["depth_t1"])
 
 
 def test_gaussian_nll_matches_torch_distribution():
