@@ -79,16 +79,12 @@ class TrainConfig:
         # Configs written before the modes were a bool: True mirrored every action.
         if isinstance(self.mirror, bool):
             self.mirror = MirrorMode.ALL if self.mirror else MirrorMode.NONE
-        try:
-            self.mirror = MirrorMode(self.mirror)
-        except ValueError:
-            raise ValueError(f"mirror: expected one of {[m.value for m in MirrorMode]}, got "
-                             f"{self.mirror!r}") from None
-        try:
-            self.mirror_axis = MirrorAxis(self.mirror_axis)
-        except ValueError:
-            raise ValueError(f"mirror_axis: expected one of {[m.value for m in MirrorAxis]}, got "
-                             f"{self.mirror_axis!r}") from None
+        for name, kind in (("mirror", MirrorMode), ("mirror_axis", MirrorAxis)):
+            try:
+                setattr(self, name, kind(getattr(self, name)))
+            except ValueError:
+                raise ValueError(f"{name}: expected one of {[m.value for m in kind]}, got "
+                                 f"{getattr(self, name)!r}") from None
 
     def weights(self) -> LossWeights:
         d = dict(self.loss)

@@ -31,6 +31,15 @@ AVAILABLE_MODES = list(LocalizationMode)
 DEFAULT_MODES = ["oracle", "blind", "vo", "fused"]
 
 
+def _on_off(ap: argparse.ArgumentParser, flag: str, on_help: str, off_help: str) -> None:
+    """`--FLAG` / `--no-FLAG`, mutually exclusive, into args.FLAG (dashes as underscores): True,
+    False, or None when neither is given (the caller's default then decides)."""
+    group = ap.add_mutually_exclusive_group()
+    dest = flag.replace("-", "_")
+    group.add_argument(f"--{flag}", dest=dest, action="store_true", default=None, help=on_help)
+    group.add_argument(f"--no-{flag}", dest=dest, action="store_false", help=off_help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="sims/run.py", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -89,33 +98,28 @@ def build_parser() -> argparse.ArgumentParser:
                          "stamps (one step late; the estimator replays it in order): the step then costs "
                          "about the plain VOT's on two cores (bench_episode 1.44x the oracle episode "
                          "against 2.15x), with the same navigation on 100 val episodes")
-    travel = ap.add_mutually_exclusive_group()
-    travel.add_argument("--refine-travel", dest="refine_travel", action="store_true", default=None,
-                        help="fused: give the alignment of each FORWARD step without a collision the length of "
-                             "the translation the wheels measured, which passes a correction the VOT's start is "
-                             "too far from and picks among a striped wall's sideways aliases (the default with "
-                             "the refinement: test pairs FORWARD 0.23 cm against 0.28; in the background, 30 val "
-                             "episodes, averaged NEES in its band on 91 %% of steps against 77 %%, 2 sigma "
-                             "0.96 / 0.97 / 0.98; S 0.99 on 100 val episodes either way, 1.00 against 0.98 with RGB "
-                             "dropped on 50 test episodes; results/consistency, results/loop_refine, "
-                             "results/test_split)")
-    travel.add_argument("--no-refine-travel", dest="refine_travel", action="store_false",
-                        help="fused: align without the wheels' travel (the experiment table's rows without "
-                             "+travel)")
+    _on_off(ap, "refine-travel",
+            on_help="fused: give the alignment of each FORWARD step without a collision the length of "
+                    "the translation the wheels measured, which passes a correction the VOT's start is "
+                    "too far from and picks among a striped wall's sideways aliases (the default with "
+                    "the refinement: test pairs FORWARD 0.23 cm against 0.28; in the background, 30 val "
+                    "episodes, averaged NEES in its band on 91 %% of steps against 77 %%, 2 sigma "
+                    "0.96 / 0.97 / 0.98; S 0.99 on 100 val episodes either way, 1.00 against 0.98 with RGB "
+                    "dropped on 50 test episodes; results/consistency, results/loop_refine, "
+                    "results/test_split)",
+            off_help="fused: align without the wheels' travel (the experiment table's rows without +travel)")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
                          "the heading modulo 90 degrees that the straight edges of an RGB frame give in a "
                          "scene built on two orthogonal axes, as these are: no_depth (the default) on the "
                          "steps without depth, always, or off (README, \"The Manhattan-world compass\")")
-    accel = ap.add_mutually_exclusive_group()
-    accel.add_argument("--accel", dest="accel", action="store_true", default=None,
-                       help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
-                            "every action boundary (the default, with the base's calibrated scale prior: S "
-                            "0.22 -> 0.75 for wheel_imu and 0.80 -> 0.90 for fused --no-refine on the 100 val "
-                            "episodes; fused with the refinement 0.99 either way, goal error 0.08 -> 0.05 m, "
-                            "inline; the other modes ignore it)")
-    accel.add_argument("--no-accel", dest="accel", action="store_false",
-                       help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
+    _on_off(ap, "accel",
+            on_help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
+                    "every action boundary (the default, with the base's calibrated scale prior: S "
+                    "0.22 -> 0.75 for wheel_imu and 0.80 -> 0.90 for fused --no-refine on the 100 val "
+                    "episodes; fused with the refinement 0.99 either way, goal error 0.08 -> 0.05 m, "
+                    "inline; the other modes ignore it)",
+            off_help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
     add_executor_args(ap, "episode")

@@ -2,8 +2,6 @@
 column W/2, so a mirrored pair must be the array flipped about that column, not about (W - 1)/2,
 to equal what the mirrored world renders."""
 
-import math
-
 import numpy as np
 import pytest
 import torch
@@ -25,16 +23,16 @@ def client():
     c.disconnect()
 
 
-def _box_view(client, camera: RgbdCamera, y: float, yaw: float = 0.0) -> np.ndarray:
-    """Depth (H, W) of a 0.3 m wide, 1 m tall box 2.5 m ahead, `y` m to the left of the optical
-    axis, seen from the origin at heading `yaw`."""
+def _box_view(client, camera: RgbdCamera, y: float, half_width: float = 0.15) -> np.ndarray:
+    """Depth (H, W) of a box `2 half_width` m wide and 1 m tall whose front face is 2.45 m ahead,
+    its centre `y` m to the left of the optical axis, seen from the origin at heading 0."""
     import pybullet as p
 
-    shape = client.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, 0.15, 0.5])
-    vis = client.createVisualShape(p.GEOM_BOX, halfExtents=[0.05, 0.15, 0.5], rgbaColor=[0.8, 0.2, 0.2, 1])
+    shape = client.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, half_width, 0.5])
+    vis = client.createVisualShape(p.GEOM_BOX, halfExtents=[0.05, half_width, 0.5], rgbaColor=[0.8, 0.2, 0.2, 1])
     body = client.createMultiBody(0, shape, vis, basePosition=[2.5, y, 0.88])
     try:
-        return camera.render(np.array([0.0, 0.0, yaw]))[1]
+        return camera.render(np.zeros(3))[1]
     finally:
         client.removeBody(body)
 
@@ -90,18 +88,10 @@ def test_train_config_mirror_axis(tmp_path):
 def test_principal_point_of_the_renderer(client):
     """Where TinyRenderer's optical axis lies: a thin box on the axis is centred on column W/2
     (between columns W/2 - 1 and W/2 it would be at (W - 1)/2)."""
-    import pybullet as p
-
     width, height = 80, 40
     camera = RgbdCamera(client, CameraConfig(width=width, height=height))
-    f = (width / 2) / math.tan(math.radians(camera.config.hfov_deg) / 2)
-    # 3 columns wide at 2.5 m: columns W/2 - 1, W/2, W/2 + 1 are covered if the axis is at W/2
-    half = 1.45 * 2.45 / f
-    shape = client.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, half, 0.5])
-    vis = client.createVisualShape(p.GEOM_BOX, halfExtents=[0.05, half, 0.5])
-    body = client.createMultiBody(0, shape, vis, basePosition=[2.5, 0.0, 0.88])
-    depth = camera.render(np.zeros(3))[1]
-    client.removeBody(body)
+    # 2.9 columns wide at its front face: columns W/2 - 1, W/2, W/2 + 1 are covered if the axis is at W/2
+    depth = _box_view(client, camera, 0.0, half_width=1.45 * 2.45 / camera.config.focal)
     cols = np.nonzero((depth > 0).any(0))[0]
     assert cols.tolist() == [width // 2 - 1, width // 2, width // 2 + 1]
 
