@@ -475,7 +475,9 @@ def main(argv: list[str] | None = None) -> int:
     # What stays stale: --rerun-stale has replaced what it found, --keep-stale kept it.
     report = {"settings": settings, "checkpoints": digests, "code": code_fingerprint(),
               "stale": log.stale(rows, current),
-              "rows": summaries, "wall_time_s_this_run": time.perf_counter() - start}
+              "rows": summaries,
+              # This invocation only: a resumed or --no-run pass times what it ran, not the records.
+              "episodes_run_this_run": len(todo), "wall_time_s_this_run": time.perf_counter() - start}
     for name, text in (("table.json", json.dumps(report, indent=2) + "\n"), ("table.md", table)):
         atomic_write(out / name, text)
     if readme is not None:

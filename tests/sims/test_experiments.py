@@ -58,6 +58,7 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
     assert experiments.main(argv) == 0
     report = json.loads((out / "table.json").read_text())
     assert [r["row"] for r in report["rows"]] == ROWS
+    assert report["episodes_run_this_run"] == 2 * len(ROWS)
     for row in report["rows"]:
         assert row["episodes"] == 2 and row["complete"]
         assert 0.0 <= row["success"] <= 1.0 and 0.0 <= row["spl"] <= row["success"] + 1e-12
@@ -77,11 +78,13 @@ def test_experiment_writes_table_resumes_and_refuses_mixed_settings(tmp_path, ca
     assert experiments.main(argv) == 0
     assert (out / "episodes.jsonl").read_text().splitlines() == lines
     assert (out / "table.md").read_text() == table
+    assert json.loads((out / "table.json").read_text())["episodes_run_this_run"] == 0
 
     # An interruption mid-line loses only that line: the episode runs again, the table is the same.
     (out / "episodes.jsonl").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:20])
     assert experiments.main(argv) == 0
     assert (out / "table.md").read_text() == table
+    assert json.loads((out / "table.json").read_text())["episodes_run_this_run"] == 1
 
     # --no-run writes the table from what is there: a row without episodes is marked incomplete.
     assert experiments.main(argv[:-4] + ["vo (inv)", "--out", str(out), "--no-run"]) == 0
