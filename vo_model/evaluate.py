@@ -19,16 +19,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from enum import Enum
+
 import numpy as np
 import torch
 
+from .augment import MirrorAxis, MirrorMode, mirror, mirror_increment, mirror_mask
 from .checkpoint import load_checkpoint
 from .config import ACTION_NAMES, IMAGE_MODALITIES
 from .data import VODataset
 from .iterative import iterate
 from .model import VOT
 
-__all__ = ["evaluate", "calibration_metrics", "markdown_table", "shift_columns", "main"]
+__all__ = ["evaluate", "calibration_metrics", "markdown_table", "shift_columns", "predict_all",
+           "TestTimeMirror", "main"]
 
 # Name of the empty modality subset: the action token alone (the paper's "blind + act").
 NO_IMAGES = "none"
@@ -63,27 +67,64 @@ def _bias(err: np.ndarray) -> list[float]:
     return _in_cm_deg(err.mean(0))
 
 
+class TestTimeMirror(str, Enum):
+    """Which pairs the evaluation also predicts mirrored, averaging the two estimates."""
+
+    NONE = "none"
+    MIRROR = "mirror"  # every action
+    MIRROR_TURNS = "mirror_turns"  # LEFT and RIGHT only: FORWARD's noise is not mirror-symmetric
+
+
+def _predict(model: VOT, batch: dict[str, torch.Tensor], modalities: Sequence[str],
+             iterations: int) -> tuple[torch.Tensor, torch.Tensor]:
+    if iterations > 1 and modalities:
+        return iterate(model, batch, modalities, iterations)
+    out = model(batch, modalities, allow_action_only=not modalities)
+    return out.mean, out.cov
+
+
+def _predict_mirror_averaged(model: VOT, batch: dict[str, torch.Tensor], modalities: Sequence[str],
+                             iterations: int, mode: MirrorMode) -> tuple[torch.Tensor, torch.Tensor]:
+    """The mean of the plain estimate and the un-mirrored estimate of the mirrored pair, where
+    `mode` allows a mirror; the covariance is the mean of the two, which takes the estimates as
+    fully correlated (conservative: their errors are only partly shared)."""
+    mean, cov = _predict(model, batch, modalities, iterations)
+    mask = mirror_mask(torch.ones_like(batch["action"], dtype=torch.bool), batch["action"], mode)
+    if not mask.any():
+        return mean, cov
+    m_mean, m_cov = _predict(model, mirror(batch, mask, MirrorAxis.PRINCIPAL_POINT), modalities,
+                             iterations)
+    u_mean, u_cov = mirror_increment(m_mean, m_cov)
+    u_mean = torch.where(mask[:, None], u_mean, mean)
+    u_cov = torch.where(mask[:, None, None], u_cov, cov)
+    return 0.5 * (mean + u_mean), 0.5 * (cov + u_cov)
+
+
 @torch.no_grad()
 def predict_all(model: VOT, data: VODataset, modalities: Sequence[str], batch_size: int = 256,
-                device: str = "cpu", iterations: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                device: str = "cpu", iterations: int = 1,
+                tta: TestTimeMirror | str = TestTimeMirror.NONE) -> tuple[np.ndarray, np.ndarray]:
     """Means (N, 3) and covariances (N, 3, 3) of `model` on `data` with `modalities`;
-    `iterations` > 1: the iterated pre-warp of vo_model.iterative (image modalities only)."""
+    `iterations` > 1: the iterated pre-warp of vo_model.iterative (image modalities only);
+    `tta`: which pairs are also predicted mirrored (see the module docstring)."""
+    tta = TestTimeMirror(tta)
     model.eval().to(device)
     means, covs = [], []
     for s in range(0, len(data), batch_size):
         b = data.batch(np.arange(s, min(len(data), s + batch_size)), device)
-        if iterations > 1 and modalities:
-            mean, cov = iterate(model, b, modalities, iterations)
+        if tta is TestTimeMirror.NONE:
+            mean, cov = _predict(model, b, modalities, iterations)
         else:
-            out = model(b, modalities, allow_action_only=not modalities)
-            mean, cov = out.mean, out.cov
+            mode = MirrorMode.ALL if tta is TestTimeMirror.MIRROR else MirrorMode.TURNS
+            mean, cov = _predict_mirror_averaged(model, b, modalities, iterations, mode)
         means.append(mean.double().cpu().numpy())
         covs.append(cov.double().cpu().numpy())
     return np.concatenate(means), np.concatenate(covs)
 
 
 def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | None = None,
-             batch_size: int = 256, device: str = "cpu", iterations: int = 1) -> dict[str, Any]:
+             batch_size: int = 256, device: str = "cpu", iterations: int = 1,
+             tta: TestTimeMirror | str = TestTimeMirror.NONE) -> dict[str, Any]:
     """Metrics per modality subset ("rgb", "depth", "rgb+depth", ...) and action, plus the prior."""
     if subsets is None:
         img = [m for m in model.config.modalities if m in IMAGE_MODALITIES]
@@ -93,11 +134,12 @@ def evaluate(model: VOT, data: VODataset, subsets: Sequence[Sequence[str]] | Non
     mu = model.target_mean.double().cpu().numpy()[action]
     sd = model.target_std.double().cpu().numpy()[action]
     prior_cov = np.einsum("ni,ij->nij", sd ** 2, np.eye(3))
+    tta = TestTimeMirror(tta)
     res: dict[str, Any] = {"samples": len(data), "ideal": IDEAL, "iterations": iterations,
-                           "subsets": {}}
+                           "tta": tta.value, "subsets": {}}
     prior_err = mu - delta
     for sub in subsets:
-        mean, cov = predict_all(model, data, tuple(sub), batch_size, device, iterations)
+        mean, cov = predict_all(model, data, tuple(sub), batch_size, device, iterations, tta)
         err = mean - delta
         err[:, 2] = (err[:, 2] + math.pi) % (2 * math.pi) - math.pi
         per: dict[str, Any] = {}
@@ -170,6 +212,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--iterations", type=int, default=1,
                     help="passes of the iterated pre-warp (vo_model.iterative); 1: plain forward")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    ap.add_argument("--tta", choices=[t.value for t in TestTimeMirror], default="none",
+                    help="also predict each pair mirrored about the optical axis and average the "
+                         "two estimates: mirror (every action), mirror_turns (LEFT and RIGHT "
+                         "only), none (default)")
     ap.add_argument("--shift-columns", type=float, default=0.0, metavar="S",
                     help="diagnostic: move every frame's content left by S columns (fractional: "
                          "interpolated) before the model sees it, i.e. its optical axis from column W/2 "
@@ -190,7 +236,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     subsets = None if args.modalities is None else [
         () if sub == NO_IMAGES else tuple(sub.split(",")) for sub in args.modalities]
     try:
-        res = evaluate(model, data, subsets, args.batch_size, args.device, args.iterations)
+        res = evaluate(model, data, subsets, args.batch_size, args.device, args.iterations,
+                       args.tta)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -79,3 +79,33 @@ def test_evaluate_reports_the_bias_of_a_model_that_predicts_a_shifted_prior(tmp_
     for m in res["subsets"]["rgb+depth"]["per_action"].values():
         assert m["bias"] == pytest.approx([1.0, -2.0, 0.5], abs=1e-4)
     assert "+1.00 / -2.00 / +0.50" in markdown_table(res)
+
+
+@pytest.mark.parametrize("tta", ["mirror_turns", "mirror"])
+def test_mirror_tta_averages_a_prediction_with_its_mirrored_twin(tmp_path, tta):
+    from vo_model import VOT, named_config
+    from vo_model.evaluate import evaluate
+
+    data = write_synthetic_collection(tmp_path / "d", 60, width=32, height=16, seed=1)
+    ds = VODataset.load(data, 32, 16)
+    model = VOT(named_config("tiny", frame_width=32, frame_height=16, dim=32, depth=1, heads=2,
+                             stem_layers=2))
+    mean, std = ds.target_stats()
+    shift = np.array([0.01, -0.02, np.radians(0.5)])
+    model.set_target_stats(torch.from_numpy(mean + shift).float(), torch.from_numpy(std).float())
+    # The fresh model predicts its shifted prior: a LEFT pair mirrored is a RIGHT pair, whose
+    # prediction mirrored back is M (mean_RIGHT + shift), M = diag(1, -1, -1); the average of the
+    # two keeps the shift's dx and cancels its dy and dyaw.
+    res = evaluate(model, ds, [("rgb", "depth")], tta=tta)
+    assert res["tta"] == tta
+    per = res["subsets"]["rgb+depth"]["per_action"]
+    m = np.array([1.0, -1.0, -1.0])
+    delta, action = ds.arrays["delta"], ds.arrays["action"]
+    for name, a, b in (("LEFT", 2, 3), ("RIGHT", 3, 2), ("FORWARD", 1, 1)):
+        truth = delta[action == a].mean(0)
+        if name == "FORWARD" and tta == "mirror_turns":
+            expected = mean[a] + shift - truth
+        else:
+            expected = 0.5 * (mean[a] + shift + m * (mean[b] + shift)) - truth
+        want = [100 * expected[0], 100 * expected[1], np.degrees(expected[2])]
+        assert per[name]["bias"] == pytest.approx(want, abs=2e-3)
