@@ -63,9 +63,10 @@ def test_mirroring_forward_steps_averages_an_asymmetric_drift_away(tmp_path):
     assert mean_dy["all"] < drift - 0.01  # pulled towards the mirrored world's -drift
 
 
-def test_evaluate_reports_the_bias_of_a_model_that_predicts_a_shifted_prior(tmp_path):
+def _model_predicting_a_shifted_prior(tmp_path):
+    """A fresh model (its head outputs zero, so its mean is the per-action target mean it was
+    given) whose target means are the data's plus `shift`; returns (model, dataset, means, shift)."""
     from vo_model import VOT, named_config
-    from vo_model.evaluate import evaluate, markdown_table
 
     data = write_synthetic_collection(tmp_path / "d", 60, width=32, height=16, seed=1)
     ds = VODataset.load(data, 32, 16)
@@ -74,7 +75,13 @@ def test_evaluate_reports_the_bias_of_a_model_that_predicts_a_shifted_prior(tmp_
     mean, std = ds.target_stats()
     shift = np.array([0.01, -0.02, np.radians(0.5)])
     model.set_target_stats(torch.from_numpy(mean + shift).float(), torch.from_numpy(std).float())
-    # A fresh model's head outputs zero: its mean is the per-action target mean it was given.
+    return model, ds, mean, shift
+
+
+def test_evaluate_reports_the_bias_of_a_model_that_predicts_a_shifted_prior(tmp_path):
+    from vo_model.evaluate import evaluate, markdown_table
+
+    model, ds, _, _ = _model_predicting_a_shifted_prior(tmp_path)
     res = evaluate(model, ds, [("rgb", "depth")])
     for m in res["subsets"]["rgb+depth"]["per_action"].values():
         assert m["bias"] == pytest.approx([1.0, -2.0, 0.5], abs=1e-4)
@@ -83,16 +90,9 @@ def test_evaluate_reports_the_bias_of_a_model_that_predicts_a_shifted_prior(tmp_
 
 @pytest.mark.parametrize("tta", ["mirror_turns", "mirror"])
 def test_mirror_tta_averages_a_prediction_with_its_mirrored_twin(tmp_path, tta):
-    from vo_model import VOT, named_config
     from vo_model.evaluate import evaluate
 
-    data = write_synthetic_collection(tmp_path / "d", 60, width=32, height=16, seed=1)
-    ds = VODataset.load(data, 32, 16)
-    model = VOT(named_config("tiny", frame_width=32, frame_height=16, dim=32, depth=1, heads=2,
-                             stem_layers=2))
-    mean, std = ds.target_stats()
-    shift = np.array([0.01, -0.02, np.radians(0.5)])
-    model.set_target_stats(torch.from_numpy(mean + shift).float(), torch.from_numpy(std).float())
+    model, ds, mean, shift = _model_predicting_a_shifted_prior(tmp_path)
     # The fresh model predicts its shifted prior: a LEFT pair mirrored is a RIGHT pair, whose
     # prediction mirrored back is M (mean_RIGHT + shift), M = diag(1, -1, -1); the average of the
     # two keeps the shift's dx and cancels its dy and dyaw.
