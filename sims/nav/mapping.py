@@ -172,12 +172,23 @@ class EgocentricMapper:
         seen[obs_idx] = True
         seen[free_idx] = True
 
-    def mark_obstacle(self, xy: ArrayLike) -> None:
-        """Force world points xy (N, 2), metres, to occupied (e.g. a bump the camera did not see)."""
+    def mark_obstacle(self, xy: ArrayLike) -> np.ndarray:
+        """Force world points xy (N, 2), metres, to occupied (e.g. a bump the camera did not see).
+        Returns the flat indices (into `log_odds.reshape(-1)`) of the cells it set."""
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
         idx = self._flat_indices(pts[:, 0], pts[:, 1])
         self.log_odds.reshape(-1)[idx] = self.config.log_odds_max
         self.observed.reshape(-1)[idx] = True
+        return idx
+
+    def forget(self, cells: np.ndarray) -> None:
+        """Return the cells where the boolean mask `cells` (the map's shape) is true to unknown:
+        log-odds 0, not observed."""
+        cells = np.asarray(cells, dtype=bool)
+        if cells.shape != self.log_odds.shape:
+            raise ValueError(f"cells: expected a mask of shape {self.log_odds.shape}, got {cells.shape}")
+        self.log_odds[cells] = 0.0
+        self.observed[cells] = False
 
     def mark_free_disk(self, center_xy: ArrayLike, radius: float) -> None:
         """Force cells whose centres lie within `radius` (m) of `center_xy` to free (the robot's own

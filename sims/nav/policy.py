@@ -9,7 +9,9 @@ flag. The agent never reads the true pose or the true map.
 Planning: the fine log-odds map is cropped around the robot and the goal, max-pooled to
 `plan_resolution`, and `skfmm.travel_time` gives the cost-to-go to the goal: cells closer to an
 obstacle than the robot radius are blocked, cells within the extra margin are slow, unknown cells
-count as free (optimistic: the agent explores towards the goal).
+count as free (optimistic: the agent explores towards the goal). A collision marks an arc in front
+of the body as occupied; when no route is left, those bump marks are forgotten and the plan is
+tried again (a bump marked at a wrong pose estimate can close the only doorway).
 
 Acting: every heading the agent can reach by k turns of 30 degrees is scored by the cost-to-go
 after one forward step along it plus a small cost per turn; headings whose step would bring the
@@ -77,6 +79,11 @@ class PolicyConfig:
     """After a collision, cells on an arc of +-this in front of the body are marked occupied."""
     bump_distance: float = 0.05
     """How far beyond the body's edge that arc lies."""
+    forget_bumps: bool = True
+    """When no window has a route to the goal, the cells bumps have marked go back to unknown and
+    the plan is tried again. A bump is marked at the *estimated* pose, so a pose error can put its
+    arc into the doorway the route needs and wall the robot in; the camera re-maps a real
+    obstacle within a step."""
     mapper: MapperConfig = field(default_factory=MapperConfig)
     """Occupancy mapping settings (resolution, heights, ranges, log-odds)."""
 
@@ -87,6 +94,7 @@ class PlanStatus(Enum):
     PLANNED = "planned"  # a route inside the planning window
     WIDENED = "widened"  # only inside a window grown by three crop margins
     TIGHT = "tight"  # only with the blocking radius reduced by half a planning cell
+    REOPENED = "reopened"  # only after the bump marks were forgotten (PolicyConfig.forget_bumps)
     STRAIGHT = "straight"  # no route at all: heading straight at the goal
 
 
@@ -136,6 +144,7 @@ class MapPlanPolicy:
         self._cache_cost: np.ndarray | None = None
         self._field: _Field | None = None
         self._turns = 0
+        self._bumped = np.zeros(self.mapper.shape, dtype=bool)
         self.status = PlanStatus.PLANNED
         self.waypoint = goal.copy()
 
@@ -234,15 +243,18 @@ class MapPlanPolicy:
         half = math.radians(cfg.bump_arc_deg)
         n = max(3, int(math.ceil(2 * half * r / (0.5 * cfg.mapper.resolution))) + 1)
         angles = pose[2] + np.linspace(-half, half, n)
-        self.mapper.mark_obstacle(np.stack([pose[0] + r * np.cos(angles), pose[1] + r * np.sin(angles)], axis=1))
+        cells = self.mapper.mark_obstacle(np.stack([pose[0] + r * np.cos(angles),
+                                                    pose[1] + r * np.sin(angles)], axis=1))
+        self._bumped.reshape(-1)[cells] = True
 
     def _plan(self, robot_xy: np.ndarray) -> None:
         """Cost field and fallback waypoint for this step.
 
         Tries the planning window, then a wider one, then the wider one with the blocking radius
         reduced by half a planning cell (max-pooling to planning cells makes obstacles up to that
-        much fatter, which can close a narrow but passable gap), and heads straight for the goal
-        when none has a route.
+        much fatter, which can close a narrow but passable gap); when none has a route, forgets
+        the bump marks and tries them again (`forget_bumps`), and heads straight for the goal when
+        there is still none.
         """
         cfg = self.config
         radius = cfg.robot_radius
@@ -257,6 +269,13 @@ class MapPlanPolicy:
             if self._follow(win, robot_xy, blocking):
                 self.status = status
                 return
+        if cfg.forget_bumps and self._bumped.any():
+            self.mapper.forget(self._bumped)
+            self._bumped[:] = False
+            for win, blocking, _ in attempts:
+                if self._follow(win, robot_xy, blocking):
+                    self.status = PlanStatus.REOPENED
+                    return
         self.status = PlanStatus.STRAIGHT
         self._field = None
         self.waypoint = self._goal_world.copy()

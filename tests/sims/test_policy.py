@@ -240,3 +240,48 @@ def test_goal_estimate_inside_a_mapped_obstacle_is_still_approached() -> None:
         policy.mapper.mark_obstacle(np.stack([xs.ravel(), ys.ravel()], axis=1))
         assert policy.act(blank, (0.0, 0.0, 0.0), (2.0, 0.0)) == Action.FORWARD
         assert policy.status.name == status
+
+
+def _walled_off_by_a_bump(forget_bumps: bool) -> tuple[MapPlanPolicy, Action, tuple[int, int]]:
+    """A wall across the whole map at x = 1 m with a 0.7 m doorway, the goal behind it, and the
+    robot bumping at (0.75, 0) facing the doorway: the bump's arc (0.23 m ahead, +-0.115 m wide)
+    leaves 0.24 m on either side, too narrow for the 0.36 m body. Returns the policy, its action
+    from 0.5 m further back and the map cell of the arc's centre."""
+    cam = make_camera(96, 54)
+    blank = Observation(t=0.0, rgb=np.zeros((cam.height, cam.width, 3), np.uint8),
+                        depth=np.zeros((cam.height, cam.width), np.float32))
+    policy = MapPlanPolicy(cam, PolicyConfig(forget_bumps=forget_bumps))
+    policy.reset((2.0, 0.0))
+    xs, ys = np.meshgrid(np.arange(1.0, 1.1, 0.02), np.arange(-12.0, 12.0, 0.02))
+    wall = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    policy.mapper.mark_obstacle(wall[np.abs(wall[:, 1]) > 0.35])
+    assert policy.act(blank, (0.75, 0.0, 0.0), (1.25, 0.0)) == Action.FORWARD
+    assert policy.status.name == "PLANNED"
+    policy.act(blank, (0.75, 0.0, 0.0), (1.25, 0.0), collided=True)
+    # Next to the robot the planner lets a route squeeze past the arc; half a metre back it cannot.
+    action = policy.act(blank, (0.25, 0.0, 0.0), (1.75, 0.0))
+    return policy, action, policy.mapper.world_to_cell(np.array([0.98, 0.0]))
+
+
+def test_without_the_recovery_a_bump_in_the_doorway_leaves_no_route() -> None:
+    policy, _, arc = _walled_off_by_a_bump(forget_bumps=False)
+    assert policy.status.name == "STRAIGHT"
+    assert policy.mapper.occupied[arc]
+
+
+def test_the_recovery_forgets_the_bump_and_plans_through_the_doorway() -> None:
+    policy, action, arc = _walled_off_by_a_bump(forget_bumps=True)
+    assert policy.status.name == "REOPENED"
+    assert policy.mapper.log_odds[arc] == 0.0 and not policy.mapper.observed[arc]
+    # The wall the camera mapped stays; only the bump's cells were forgotten.
+    assert policy.mapper.occupied[policy.mapper.world_to_cell(np.array([1.05, 0.5]))]
+    assert policy.mapper.occupied[policy.mapper.world_to_cell(np.array([1.05, -3.0]))]
+    assert action == Action.FORWARD
+    # The waypoint, `lookahead` (0.6 m) down the route, lies on the doorway's axis.
+    assert policy.waypoint[0] == pytest.approx(0.85, abs=0.06) and abs(policy.waypoint[1]) < 0.1
+
+
+def test_mapper_forget_checks_the_mask_shape() -> None:
+    mapper = EgocentricMapper(make_camera(96, 54))
+    with pytest.raises(ValueError, match="cells"):
+        mapper.forget(np.zeros((3, 3), dtype=bool))
