@@ -32,7 +32,7 @@ sys.path.insert(0, os.fspath(Path(__file__).resolve().parent))
 from bench_vo import median_ms  # noqa: E402
 
 from sims.data.collection import CollectParams, generate_samples  # noqa: E402
-from vo_model.refine import PinholeIntrinsics, RefineParams, RGBDFrame, RGBDRefiner  # noqa: E402
+from vo_model.refine import PinholeIntrinsics, PrincipalPoint, RefineParams, RGBDFrame, RGBDRefiner  # noqa: E402
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     cv2.setNumThreads(1)
     params = CollectParams(split="val", samples=args.pairs, width=341, height=192, seed=7)
     samples = list(generate_samples(params, 0, args.pairs))
-    k = PinholeIntrinsics.from_hfov(341, 192, params.sim_config().camera.hfov_deg)
+    k = PinholeIntrinsics.from_hfov(341, 192, params.sim_config().camera.hfov_deg, PrincipalPoint.TINY_RENDERER)
     refiner = RGBDRefiner(k, RefineParams(size=args.size))
     rng = np.random.default_rng(0)
     w, h = args.size

@@ -18,7 +18,8 @@ _EXPORTS = {
     "se2_torch": None,
     "yaw_align": "align",
     "action_attention": "attention",
-    "MirrorMode": "augment", "mirror": "augment", "mirror_increment": "augment", "swap_pairs": "augment",
+    "MirrorAxis": "augment", "MirrorMode": "augment", "mirror": "augment", "mirror_increment": "augment",
+    "swap_pairs": "augment",
     "load_checkpoint": "checkpoint", "load_training_state": "checkpoint", "save_checkpoint": "checkpoint",
     "shipped_checkpoint": "checkpoint",
     "ACTIONS": "config", "CONFIG_NAMES": "config", "VOConfig": "config", "named_config": "config",
@@ -31,7 +32,7 @@ _EXPORTS = {
     "PairCollection": "schema",
     "atomic_write": "files", "file_sha256": "files",
     "RGBDRefiner": "refine", "RefineParams": "refine", "RefineResult": "refine", "RGBDFrame": "refine",
-    "PinholeIntrinsics": "refine", "start_guess": "refine",
+    "PinholeIntrinsics": "refine", "PrincipalPoint": "refine", "start_guess": "refine",
     "CompassParams": "manhattan", "CompassReading": "manhattan", "ManhattanCompass": "manhattan",
 }
 

@@ -34,9 +34,10 @@ def _hfov(root: Path, default: float) -> float:
 
 
 def run(root: str | Path, params: Any = None, limit: int | None = None, hfov_deg: float = 70.0,
-        progress: bool = False) -> dict[str, np.ndarray]:
+        progress: bool = False, principal_point: Any = "tiny_renderer") -> dict[str, np.ndarray]:
     """Per frame of the collection at `root`: "ok" (a reading), "error" (rad, reading minus the
-    true heading modulo 90 degrees; NaN without a reading), "sigma" (rad) and "seconds"."""
+    true heading modulo 90 degrees; NaN without a reading), "sigma" (rad) and "seconds".
+    `principal_point` (a `vo_model.refine.PrincipalPoint`): where the optical axis lies."""
     from .manhattan import ManhattanCompass, wrap_quarter
     from .refine import PinholeIntrinsics
     from .schema import PairCollection
@@ -44,7 +45,7 @@ def run(root: str | Path, params: Any = None, limit: int | None = None, hfov_deg
     root = Path(root)
     data = PairCollection(root)
     w, h = data.image_size
-    compass = ManhattanCompass(PinholeIntrinsics.from_hfov(w, h, _hfov(root, hfov_deg)), params)
+    compass = ManhattanCompass(PinholeIntrinsics.from_hfov(w, h, _hfov(root, hfov_deg), principal_point), params)
     n = len(data) if limit is None else min(int(limit), len(data))
     out = {"ok": np.zeros(n, bool), "error": np.full(n, np.nan), "sigma": np.full(n, np.nan),
            "seconds": np.zeros(n)}
@@ -109,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a vo_model.manhattan.CompassParams field, e.g. --set min_weight=500 (repeatable)")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
+    ap.add_argument("--principal-point", choices=["tiny_renderer", "array_centre"], default="tiny_renderer",
+                    help="where the optical axis lies: tiny_renderer (W/2, H/2 - 1), where the simulator "
+                         "renders it (default); array_centre ((W-1)/2, (H-1)/2), as older records were made")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if not (Path(args.data) / "manifest.json").is_file():
@@ -124,7 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
-    m = metrics(run(args.data, params, args.limit, args.hfov, progress=not args.quiet))
+    m = metrics(run(args.data, params, args.limit, args.hfov, progress=not args.quiet,
+                   principal_point=args.principal_point))
     print(f"{m['frames']} frames, a reading on {100 * m['reading']:.0f} %: MAE {m['mae_deg']:.3f} deg, "
           f"median {m['median_deg']:.3f}, p95 {m['p95_deg']:.2f}; > 2 deg {100 * m['over_2deg']:.1f} %, "
           f"> 5 deg {100 * m['over_5deg']:.1f} %; within 2 sigma {m['within_2sigma']:.3f} "

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .config import ACTION_NAMES, ACTIONS
+from .refine import PrincipalPoint
 
 __all__ = ["run", "metrics", "fit_calibration", "markdown_table", "main"]
 
@@ -102,16 +103,17 @@ def vot_predictions(model: Any, data: Any, modalities: Sequence[str], batch_size
 
 def run(data: Any, model: Any, modes: Sequence[str], params: Any = None, use_gyro: bool = True,
         gyro_std: float | None = None, progress: bool = True, start_depth_only: bool = False,
-        use_wheels: bool = False) -> dict[str, dict[str, np.ndarray]]:
+        use_wheels: bool = False, principal_point: Any = "tiny_renderer") -> dict[str, dict[str, np.ndarray]]:
     """Per mode: arrays of start, start_cov, refined, cov, ok, reason, seconds, and the VOT's
-    seconds a pair. `start_depth_only`: on RGB-D pairs the VOT of the start sees depth alone (RGB
+    seconds a pair. `principal_point` (a `vo_model.refine.PrincipalPoint`): where the refiner puts
+    the optical axis; the simulator's TinyRenderer frames have it at (W / 2, H / 2 - 1). `start_depth_only`: on RGB-D pairs the VOT of the start sees depth alone (RGB
     goes to the alignment only) and a flagged pair falls back to the VOT on both ("fallback"), as
     the navigation loop's fused does with `refine_depth_start`; otherwise the fallback is the
     start. `use_wheels`: FORWARD pairs without a collision get the wheels' travel."""
     from .refine import GYRO_YAW_STD, RGBDFrame, PinholeIntrinsics, RGBDRefiner, start_guess, travel_from_wheels
 
     w, h = data.frame_size
-    refiner = RGBDRefiner(PinholeIntrinsics.from_hfov(w, h, model.config.hfov_deg), params)
+    refiner = RGBDRefiner(PinholeIntrinsics.from_hfov(w, h, model.config.hfov_deg, principal_point), params)
     a = data.arrays
     gyro = a["imu"][:, 0].astype(np.float64) if use_gyro else None
     std = GYRO_YAW_STD if gyro_std is None else gyro_std
@@ -341,6 +343,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "where the check fails (the loop's fused with --refine-depth-start)")
     ap.add_argument("--wheels", action="store_true",
                     help="give FORWARD pairs without a collision the wheels' travel (the loop's fused does)")
+    ap.add_argument("--principal-point", choices=[p.value for p in PrincipalPoint], default="tiny_renderer",
+                    help="where the refiner puts the optical axis: tiny_renderer (W/2, H/2 - 1), where the "
+                         "simulator renders it (default); array_centre ((W-1)/2, (H-1)/2), as records "
+                         "before the axis moved were made")
     ap.add_argument("--limit", type=int, default=None, help="use the first N pairs")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
     ap.add_argument("--save", default=None, help="write the per-pair arrays to this .npz file")
@@ -386,7 +392,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     res = run(data, model, modes, params, use_gyro=not args.no_gyro, gyro_std=args.gyro_std,
-              progress=not args.quiet, start_depth_only=args.start_depth_only, use_wheels=args.wheels)
+              progress=not args.quiet, start_depth_only=args.start_depth_only, use_wheels=args.wheels,
+              principal_point=args.principal_point)
     truth = data.arrays["delta"].astype(np.float64)
     m = metrics(res, truth, data.arrays["action"])
     size = args.size or (w, h)

@@ -13,8 +13,9 @@ Frames and units
 - Camera frame (OpenCV): x right, y down, z forward (along body x), `mount_height` metres above
   the body origin. ``BODY_FROM_CAMERA`` is the rotation that maps camera coordinates to body ones.
 - Pixels: integer coordinates are pixel centres, so the principal point of a centred camera is
-  ((width - 1) / 2, (height - 1) / 2). RGB is (H, W, 3) uint8; depth is (H, W) z-depth along the
-  optical axis in metres, 0 = no reading.
+  ((width - 1) / 2, (height - 1) / 2); pybullet's TinyRenderer, which renders this project's
+  frames, has its optical axis at (width / 2, height / 2 - 1) (``PrincipalPoint``). RGB is
+  (H, W, 3) uint8; depth is (H, W) z-depth along the optical axis in metres, 0 = no reading.
 
 Modes and method
 ----------------
@@ -41,6 +42,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -50,7 +52,8 @@ from vo_model import planar_kernels
 from vo_model.memo import FrameMemo
 
 __all__ = [
-    "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "RefineParams", "RefineResult", "RGBDRefiner",
+    "BODY_FROM_CAMERA", "RGBDFrame", "PinholeIntrinsics", "PrincipalPoint", "RefineParams",
+    "RefineResult", "RGBDRefiner",
     "se2_to_camera", "camera_to_se2", "reproject_frame", "floor_depth_prior", "require_cv2",
     "start_guess", "travel_from_wheels", "GYRO_YAW_STD", "DEPTH_SIGMA_FLOOR", "WHEEL_TRAVEL_BIAS",
     "WHEEL_TRAVEL_REL_STD",
@@ -143,6 +146,23 @@ def travel_from_wheels(distance: float, bias: float = WHEEL_TRAVEL_BIAS, rel_std
 # Camera model and frame conversions
 # --------------------------------------------------------------------------------------------
 
+class PrincipalPoint(str, Enum):
+    """Where a camera's optical axis meets its pixel array, in pixel-centre coordinates."""
+
+    ARRAY_CENTRE = "array_centre"
+    """((W - 1) / 2, (H - 1) / 2): an image symmetric about the axis."""
+    TINY_RENDERER = "tiny_renderer"
+    """(W / 2, H / 2 - 1): pybullet's TinyRenderer casts pixel column j through image coordinate
+    j, which puts its axis half a pixel right of and half a pixel above the array's centre
+    (tests/sims/test_world.py measures it on rendered boxes); the simulator's frames."""
+
+    def of(self, width: int, height: int) -> tuple[float, float]:
+        """(cx, cy) in pixels for a `width` x `height` image."""
+        if self is PrincipalPoint.TINY_RENDERER:
+            return width / 2.0, height / 2.0 - 1.0
+        return (width - 1) / 2.0, (height - 1) / 2.0
+
+
 @dataclass(frozen=True)
 class PinholeIntrinsics:
     """Pinhole camera: image `width` x `height` pixels, focal lengths `fx`, `fy` and principal
@@ -165,12 +185,20 @@ class PinholeIntrinsics:
                 raise ValueError(f"intrinsics: {name} must be finite{' and > 0' if name[0] == 'f' else ''}, got {v}")
 
     @classmethod
-    def from_hfov(cls, width: int, height: int, hfov_deg: float = 70.0) -> PinholeIntrinsics:
-        """Square pixels, centred principal point, horizontal field of view `hfov_deg` degrees."""
+    def from_hfov(cls, width: int, height: int, hfov_deg: float = 70.0,
+                  principal_point: PrincipalPoint | str = PrincipalPoint.ARRAY_CENTRE) -> PinholeIntrinsics:
+        """Square pixels, horizontal field of view `hfov_deg` degrees, the principal point where
+        `principal_point` puts it (the array's centre by default; `PrincipalPoint.TINY_RENDERER`
+        for frames of this project's simulator)."""
         if not 0.0 < hfov_deg < 180.0:
             raise ValueError(f"intrinsics: hfov_deg must be in (0, 180), got {hfov_deg}")
+        try:
+            axis = PrincipalPoint(principal_point)
+        except ValueError:
+            raise ValueError(f"intrinsics: principal_point must be one of "
+                             f"{[m.value for m in PrincipalPoint]}, got {principal_point!r}") from None
         f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-        return cls(int(width), int(height), f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+        return cls(int(width), int(height), f, f, *axis.of(int(width), int(height)))
 
     @classmethod
     def of(cls, obj: Any) -> PinholeIntrinsics:

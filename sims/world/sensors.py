@@ -34,10 +34,13 @@ class RgbdCamera:
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
-        """Pinhole intrinsics; integer pixel coordinates are pixel centres, so c = (size - 1) / 2."""
+        """Pinhole intrinsics of the rendered frames; integer pixel coordinates are pixel centres.
+        TinyRenderer casts column j through image coordinate j, so its optical axis lies at
+        (W / 2, H / 2 - 1), half a pixel right of and above the array's centre
+        (`vo_model.refine.PrincipalPoint.TINY_RENDERER`)."""
         c = self.config
         f = c.focal
-        return CameraIntrinsics(c.width, c.height, f, f, (c.width - 1) / 2.0, (c.height - 1) / 2.0,
+        return CameraIntrinsics(c.width, c.height, f, f, c.width / 2.0, c.height / 2.0 - 1.0,
                                 c.mount_height, c.near, c.far)
 
     def set_light(self, direction: tuple[float, float, float]) -> None:

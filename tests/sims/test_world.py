@@ -243,6 +243,40 @@ def test_camera_intrinsics_match_the_field_of_view() -> None:
         assert k.mount_height == 0.88
 
 
+def test_camera_principal_point_is_where_the_renderer_draws_the_axis() -> None:
+    """A box face parallel to the image plane, swept over one pixel in small steps: the mean of
+    its drawn pixels' centre minus its projection through `intrinsics` is zero (the rounding of
+    the drawn edges averages out over the sweep), on both axes. The array's centre,
+    ((W - 1) / 2, (H - 1) / 2), would be half a pixel off on each."""
+    import pybullet as p
+    from pybullet_utils import bullet_client
+
+    from sims.world.config import CameraConfig
+    from sims.world.sensors import RgbdCamera
+
+    client = bullet_client.BulletClient(connection_mode=p.DIRECT)
+    try:
+        camera = RgbdCamera(client, CameraConfig(width=160, height=80))
+        k, mount, face = camera.intrinsics, camera.config.mount_height, 2.45
+        half = [0.05, 0.11, 0.09]
+        shape = client.createCollisionShape(p.GEOM_BOX, halfExtents=half)
+        vis = client.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=[0.8, 0.2, 0.2, 1])
+        du, dv = [], []
+        for i in range(12):
+            y = 0.31 + (i / 12) * face / k.fx  # one pixel of lateral sweep
+            z = mount + 0.17 + (i / 12) * face / k.fy
+            body = client.createMultiBody(0, shape, vis, basePosition=[face + half[0], y, z])
+            depth = camera.render(np.zeros(3))[1]
+            client.removeBody(body)
+            rows, cols = np.nonzero((depth > 0) & (depth < face + 0.01))
+            du.append(0.5 * (cols.min() + cols.max()) - (k.cx - k.fx * y / face))
+            dv.append(0.5 * (rows.min() + rows.max()) - (k.cy - k.fy * (z - mount) / face))
+    finally:
+        client.disconnect()
+    assert (k.cx, k.cy) == (80.0, 39.0)
+    assert abs(np.mean(du)) < 0.12 and abs(np.mean(dv)) < 0.12, (np.mean(du), np.mean(dv))
+
+
 @pytest.mark.parametrize("distance", [0.8, 2.5, 4.0])
 def test_depth_is_linearised_z_depth(distance: float) -> None:
     cfg = SimConfig.noise_free()

@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("cv2")
 
 from vo_model.refine import (  # noqa: E402
+    PrincipalPoint,
     BODY_FROM_CAMERA,
     RGBDFrame,
     PinholeIntrinsics,
@@ -162,6 +163,15 @@ def test_intrinsics_from_hfov_and_resize(k):
         PinholeIntrinsics(64, 48, -1.0, 1.0, 0.0, 0.0)
     with pytest.raises(TypeError, match="intrinsics"):
         PinholeIntrinsics.of(object())
+
+
+def test_intrinsics_principal_point_choices():
+    renderer = PinholeIntrinsics.from_hfov(341, 192, 70.0, PrincipalPoint.TINY_RENDERER)
+    assert (renderer.cx, renderer.cy) == (170.5, 95.0)
+    assert PinholeIntrinsics.from_hfov(80, 40, 70.0, "array_centre").cx == 39.5
+    assert PrincipalPoint("tiny_renderer").of(80, 40) == (40.0, 19.0)
+    with pytest.raises(ValueError, match="principal_point"):
+        PinholeIntrinsics.from_hfov(80, 40, 70.0, "centre")
 
 
 def test_floor_prior_is_the_floor_depth(k):
