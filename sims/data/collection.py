@@ -7,6 +7,15 @@ the geodesic distance map from the goal and reads the TRUE pose and map, which d
 the actuation is noisy, so the increments scatter around the nominal motion as they do at test time.
 STOP is never stored.
 
+Frames are rendered at the stored size by default. With `--render-size`, the camera renders at
+that size and each frame is shrunk to the stored one exactly as the navigation loop's VO front end
+shrinks its camera's frames (rows cropped to the stored aspect, RGB area-averaged, depth
+nearest-sampled; `vo_model.imageops.model_input`), so a model trained on the collection sees what
+it will see in the loop: smoother, less noisy frames than a point-sampled render at the small size
+(21 grey levels apart on average at 80x40 from 341x192). The shrunk frames' optical axis is where
+the shrink puts the render's, not at (W/2, H/2 - 1): `vo_model.evaluate_refine` and
+`evaluate_compass` assume a render at the stored size.
+
 Work is split into shards of `--shard-size` samples. Shard k depends only on (seed, split, k) and
 the parameters: it draws its own scenes from the split's seed range and its own noise, so shards
 run in parallel (`--workers` processes, or one Ray task each with `--executor ray`), the output is
@@ -39,7 +48,7 @@ from sims.nav.expert import ShortestPathFollower
 from sims.world.config import SimConfig
 from sims.world.env import PointNavEnv
 from sims.world.scene import scene_geometry, scene_seeds
-from sims.world.types import Split
+from sims.world.types import Observation, Split
 from vo_model.files import TEMP_SUFFIX
 from vo_model.schema import DEPTH_SCALE, EPISODE_STRIDE, MANIFEST_NAME, SCHEMA_VERSION, field_shapes
 
@@ -64,9 +73,19 @@ class CollectParams:
     max_episode_steps: int = 500  # Habitat's episode limit
     goal_radius: float = 0.3  # the episode ends (STOP, not stored) within this geodesic distance
     compression: str = "gzip"  # a key of COMPRESSION
+    render_size: tuple[int, int] | None = None  # (width, height) the camera renders at; None: (width, height)
 
     def __post_init__(self) -> None:
         Split(self.split)
+        if self.render_size is not None:
+            rw, rh = (int(v) for v in self.render_size)
+            if rw < self.width or rh < self.height:
+                raise ValueError(f"render_size must be at least the stored {self.width}x{self.height}, "
+                                 f"got {rw}x{rh}")
+            if round(rw * self.height / self.width) > rh:
+                raise ValueError(f"render_size {rw}x{rh} is wider than the stored aspect "
+                                 f"{self.width}x{self.height}: its rows cannot be cropped to it")
+            object.__setattr__(self, "render_size", (rw, rh))
         if self.compression not in COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(COMPRESSION)}, got {self.compression!r}")
         for name in ("samples", "shard_size", "width", "height", "episodes_per_scene", "max_episode_steps"):
@@ -76,14 +95,21 @@ class CollectParams:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
 
     def sim_config(self) -> SimConfig:
-        cfg = SimConfig().with_camera_size(self.width, self.height)
+        """The simulator's configuration; its camera renders at `render_size` when one is set."""
+        cfg = SimConfig().with_camera_size(*(self.render_size or (self.width, self.height)))
         return cfg.without_noise() if self.noise_free else cfg
 
     def shard_key(self) -> dict:
         """The parameters that fix a shard's content: all but `samples`, which only sets how many
-        shards there are (and the size of the last), so a collection can be extended later."""
+        shards there are (and the size of the last), so a collection can be extended later.
+        `render_size` is left out when unset, so collections made before it existed keep their
+        fingerprint."""
         key = asdict(self)
         del key["samples"]
+        if self.render_size is None:
+            del key["render_size"]
+        else:
+            key["render_size"] = list(self.render_size)
         return key
 
     def fingerprint(self) -> str:
@@ -116,6 +142,21 @@ def _shard_rng(params: CollectParams, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([params.seed, Split(params.split).code, index]))
 
 
+def shrink_frames(obs: Observation, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """RGB (height, width, 3) uint8 and depth (height, width) float32 metres of `obs` as the VO
+    front end takes them: rows centre-cropped to the aspect width / height, RGB area-averaged (then
+    rounded back to uint8), depth nearest-sampled (`vo_model.imageops.model_input`)."""
+    from vo_model.imageops import model_input
+
+    h, w = obs.rgb.shape[:2]
+    rows = int(round(w * height / width))
+    top = (h - rows) // 2 if rows < h else 0
+    rows = min(rows, h)
+    rgb = model_input("rgb", obs.rgb[top:top + rows], (height, width)).numpy()
+    depth = model_input("depth", obs.depth[top:top + rows], (height, width)).numpy()
+    return np.rint(rgb * 255.0).clip(0, 255).astype(np.uint8), depth.astype(np.float32)
+
+
 def generate_samples(params: CollectParams, index: int,
                      count: int) -> Iterator[dict[str, np.ndarray | int | float]]:
     """The first `count` samples of shard `index`, one dict per executed action (schema fields)."""
@@ -123,6 +164,12 @@ def generate_samples(params: CollectParams, index: int,
     seeds = scene_seeds(split)
     rng = _shard_rng(params, index)
     cfg = params.sim_config()
+
+    def frames(o: Observation) -> tuple[np.ndarray, np.ndarray]:
+        if params.render_size is None:
+            return o.rgb, o.depth
+        return shrink_frames(o, params.width, params.height)
+
     produced = 0
     local_episode = 0
     # A fresh environment per shard, so no state carries over from whatever ran before in the process.
@@ -139,6 +186,7 @@ def generate_samples(params: CollectParams, index: int,
                 except ValueError:
                     break  # a scene without a valid start/goal pair: draw another scene
                 obs = env.reset(episode, seed=int(rng.integers(2**62)))
+                rgb_t, depth_t = frames(obs)
                 follower = ShortestPathFollower(inflated, episode.goal)
                 for step_index in range(params.max_episode_steps):
                     pose = env.true_pose
@@ -147,9 +195,10 @@ def generate_samples(params: CollectParams, index: int,
                     action = follower.act(pose)
                     result = env.step(action)
                     follower.observe(action, result.collided, float(pose[2]))
+                    rgb_t1, depth_t1 = frames(result.obs)
                     yield {
-                        "rgb_t": obs.rgb, "depth_t": depth_mm(obs.depth),
-                        "rgb_t1": result.obs.rgb, "depth_t1": depth_mm(result.obs.depth),
+                        "rgb_t": rgb_t, "depth_t": depth_mm(depth_t),
+                        "rgb_t1": rgb_t1, "depth_t1": depth_mm(depth_t1),
                         "action": int(action), "increment": result.true_delta, "collided": result.collided,
                         "imu_gyro_z": result.imu.gyro_z, "imu_accel_xy": result.imu.accel_xy,
                         "wheel": np.array([result.wheel.distance, result.wheel.dyaw]),
@@ -158,7 +207,7 @@ def generate_samples(params: CollectParams, index: int,
                     produced += 1
                     if produced >= count:
                         return
-                    obs = result.obs
+                    rgb_t, depth_t = rgb_t1, depth_t1
 
 
 def write_shard(out: Path, params: CollectParams, job: ShardJob,
@@ -168,7 +217,8 @@ def write_shard(out: Path, params: CollectParams, job: ShardJob,
     final = out / shard_name(params.split, job.index)
     attrs = {"schema_version": SCHEMA_VERSION, "split": params.split, "shard_index": job.index,
              "seed": params.seed, "fingerprint": params.fingerprint(), "width": params.width,
-             "height": params.height, "imu_samples": cfg.imu_samples_per_step,
+             "height": params.height, "render_size": json.dumps(params.render_size),
+             "imu_samples": cfg.imu_samples_per_step,
              "imu_dt": cfg.robot.step_duration / cfg.imu_samples_per_step, "depth_scale": DEPTH_SCALE,
              "config": json.dumps(asdict(cfg)), "params": json.dumps(params.shard_key())}
     write_shard_file(final, attrs, field_shapes(params.height, params.width, cfg.imu_samples_per_step),
@@ -381,6 +431,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="master seed; shard k draws from a seed derived from (seed, split, k) (default: 0)")
     add("--size", type=_size, default=(160, 80), metavar="WxH",
         help="frame size in pixels; the camera renders at this size, HFOV 70 deg kept (default: 160x80)")
+    add("--render-size", type=_size, default=None, metavar="WxH",
+        help="render at this size and shrink each frame to --size as the navigation loop's VO front "
+             "end does (rows cropped to the aspect, RGB area-averaged, depth nearest-sampled), e.g. "
+             "--size 80x40 --render-size 341x192 for pairs that look like the loop's (default: render "
+             "at --size)")
     add("--noise-free", action="store_true",
         help="switch off every noise source (actuation, RGB, depth, IMU, wheels)")
     add("--compression", choices=sorted(COMPRESSION), default="gzip",
@@ -398,9 +453,13 @@ def main(argv: list[str] | None = None) -> int:
     check_executor_args(parser, args)
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {os.fspath(args.out)!r} exists and is not a directory")
-    params = CollectParams(split=args.split, samples=args.samples, shard_size=args.shard_size, seed=args.seed,
-                           width=args.size[0], height=args.size[1], noise_free=args.noise_free,
-                           episodes_per_scene=args.episodes_per_scene, compression=args.compression)
+    try:
+        params = CollectParams(split=args.split, samples=args.samples, shard_size=args.shard_size,
+                               seed=args.seed, width=args.size[0], height=args.size[1],
+                               noise_free=args.noise_free, episodes_per_scene=args.episodes_per_scene,
+                               compression=args.compression, render_size=args.render_size)
+    except ValueError as err:
+        parser.error(f"--render-size: {err}")
     try:
         manifest = collect(params, args.out, workers=args.workers, progress=not args.quiet,
                            executor=args.executor, address=args.ray_address)

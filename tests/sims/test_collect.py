@@ -261,3 +261,44 @@ def test_follower_reaches_the_goal():
                 follower.observe(action, env.step(action).collided, float(pose[2]))
             pose = env.true_pose
             assert follower.distance((pose[0], pose[1])) < 0.3, episode
+
+
+def test_render_size_stores_frames_shrunk_as_the_vo_front_end_shrinks_them():
+    from sims.data.collection import generate_samples, shrink_frames
+    from sims.localization.vo import VoFrontEnd
+    from sims.world.types import Observation
+
+    small = CollectParams(split="val", samples=3, shard_size=3, seed=2, width=80, height=40, render_size=(341, 192))
+    big = CollectParams(split="val", samples=3, shard_size=3, seed=2, width=341, height=192)
+    shrunk = list(generate_samples(small, 0, 3))
+    rendered = list(generate_samples(big, 0, 3))
+    # The camera size does not enter the shard's random draws: the same actions and motion.
+    np.testing.assert_array_equal([s["increment"] for s in shrunk], [s["increment"] for s in rendered])
+    front = VoFrontEnd()  # the shipped VOT takes 80x40
+    for s, r in zip(shrunk, rendered):
+        assert s["rgb_t1"].shape == (40, 80, 3) and s["rgb_t1"].dtype == np.uint8
+        assert s["depth_t1"].shape == (40, 80) and s["depth_t1"].dtype == np.uint16
+        depth_m = r["depth_t1"].astype(np.float32) / 1000.0
+        rgb, depth = shrink_frames(Observation(0.0, r["rgb_t1"], depth_m), 80, 40)
+        np.testing.assert_array_equal(s["rgb_t1"], rgb)
+        np.testing.assert_allclose(s["depth_t1"] / 1000.0, depth, atol=6e-4)
+        # What the loop's front end feeds the VOT from the big frame, to within the rounding of
+        # RGB to uint8 and of depth to millimetres.
+        loop_rgb = front._model_input("rgb", r["rgb_t1"]).numpy()
+        loop_depth = front._model_input("depth", depth_m).numpy()
+        assert np.abs(loop_rgb - s["rgb_t1"] / 255.0).max() <= 0.5 / 255 + 1e-6
+        np.testing.assert_allclose(loop_depth, s["depth_t1"] / 1000.0, atol=6e-4)
+    # Shrinking averages the render's pixel noise: the stored frames are not a plain 80x40 render.
+    plain = next(generate_samples(replace(big, width=80, height=40), 0, 1))
+    assert np.abs(plain["rgb_t1"].astype(float) - shrunk[0]["rgb_t1"]).mean() > 5.0  # ~21 grey levels
+
+
+def test_render_size_keeps_old_fingerprints_and_checks_its_shape():
+    assert "render_size" not in PARAMS.shard_key()
+    with_render = replace(PARAMS, render_size=(128, 64))
+    assert with_render.fingerprint() != PARAMS.fingerprint()
+    assert with_render.shard_key()["render_size"] == [128, 64]
+    with pytest.raises(ValueError, match="render_size"):
+        replace(PARAMS, render_size=(32, 16))
+    with pytest.raises(ValueError, match="render_size"):
+        replace(PARAMS, render_size=(128, 40))  # wider than 2:1, rows cannot be cropped to it
