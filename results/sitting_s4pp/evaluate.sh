@@ -17,5 +17,5 @@ python -m vo_model.card --checkpoint "$CKPT" --eval $OUT/eval_val_none.json \
     --compare "test split=$OUT/eval_test_none.json" \
               "val, mirror TTA on turns=$OUT/eval_val_mirror_turns.json" \
               "shipped vot_tiny, val=results/mirror_tta/vot_tiny_val_none.json" \
-    --note "A candidate, not shipped: the shipped vot_tiny trained one more sitting of 3 epochs on 200 000 new train pairs (--seed 4) with --mirror turns --mirror-axis principal_point, lr 1e-4, batch 64, both cores (results/sitting_s4pp/README.md)." \
+    --note "A candidate, not shipped: the shipped vot_tiny trained one more sitting of 2 epochs (6 250 steps, 85 min) on 200 000 new train pairs (--seed 4) with --mirror turns --mirror-axis principal_point, lr 1e-4, batch 64, both cores (results/sitting_s4pp/README.md)." \
     --out $OUT/MODEL_CARD.md
