@@ -27,5 +27,7 @@ python -m vo_model.train --init vo_model/weights/vot_tiny_noinv --data data/vo_t
     --out $out --epochs 2 --batch-size 64 --lr 1e-4 --time-budget "${1:-85}" --threads 2 --seed 4 \
     --mirror turns --mirror-axis principal_point --modality-probs rgb+depth:1 "${resume[@]}"
 mkdir -p $here/state && cp $out/last.safetensors $out/last.json $out/log.csv $here/state/
-[ -f $out/best.safetensors ] && cp $out/best.safetensors $here/vot_tiny_noinv_s4pp.safetensors \
-    && cp $out/best.json $here/vot_tiny_noinv_s4pp.json
+if [ -f $out/best.safetensors ]; then
+  cp $out/best.safetensors $here/vot_tiny_noinv_s4pp.safetensors
+  cp $out/best.json $here/vot_tiny_noinv_s4pp.json
+fi
