@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .refine import PrincipalPoint
+
 __all__ = ["run", "metrics", "main"]
 
 
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override a vo_model.manhattan.CompassParams field, e.g. --set min_weight=500 (repeatable)")
     ap.add_argument("--json", default=None, help="write the metrics to this JSON file")
-    ap.add_argument("--principal-point", choices=["tiny_renderer", "array_centre"], default="tiny_renderer",
+    ap.add_argument("--principal-point", choices=[p.value for p in PrincipalPoint], default="tiny_renderer",
                     help="where the optical axis lies: tiny_renderer (W/2, H/2 - 1), where the simulator "
                          "renders it (default); array_centre ((W-1)/2, (H-1)/2), as older records were made")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -20,8 +20,7 @@ from sims.executor import run_unordered
 from sims.experiments.faults import Faults
 from sims.experiments.provenance import code_fingerprint
 from sims.experiments.runner import EpisodeTask, run_task
-from sims.experiments.table import default_rows
-from sims.localization import LocalizerSpec
+from sims.experiments.table import MODELS, default_rows
 from sims.nav.episodes import episode_list
 from sims.nav.policy import PolicyConfig
 from sims.world.config import SimConfig
@@ -56,14 +55,10 @@ def main(argv: list[str] | None = None) -> int:
     if missing:
         ap.error(f"--ids: not in the log's episode list: {missing}")
     policy = PolicyConfig(forget_bumps=not args.no_forget_bumps)
-    checkpoint = str(shipped_checkpoint("vot_tiny"))  # the table's "inv"
     todo = []
     for name in args.rows:
         row = rows[name]
-        spec = LocalizerSpec(row.mode, settings["backend"], checkpoint if row.model else None,
-                             refine=row.refine, accel=row.accel, refine_floors=row.floors,
-                             refine_rgb_only=row.rgb_only, compass=row.compass,
-                             refine_background=row.background, refine_travel=row.travel)
+        spec = row.spec(settings["backend"], str(shipped_checkpoint(MODELS[row.model])) if row.model else None)
         for i in args.ids:
             todo.append((name, EpisodeTask(episodes[i], spec, Faults(drop=row.drop), SimConfig(),
                                            policy_config=policy, max_steps=settings["max_steps"])))

@@ -149,9 +149,8 @@ def shrink_frames(obs: Observation, width: int, height: int) -> tuple[np.ndarray
     from vo_model.imageops import model_input
 
     h, w = obs.rgb.shape[:2]
-    rows = int(round(w * height / width))
-    top = (h - rows) // 2 if rows < h else 0
-    rows = min(rows, h)
+    rows = min(h, int(round(w * height / width)))
+    top = (h - rows) // 2
     rgb = model_input("rgb", obs.rgb[top:top + rows], (height, width)).numpy()
     depth = model_input("depth", obs.depth[top:top + rows], (height, width)).numpy()
     return np.rint(rgb * 255.0).clip(0, 255).astype(np.uint8), depth.astype(np.float32)
@@ -217,8 +216,7 @@ def write_shard(out: Path, params: CollectParams, job: ShardJob,
     final = out / shard_name(params.split, job.index)
     attrs = {"schema_version": SCHEMA_VERSION, "split": params.split, "shard_index": job.index,
              "seed": params.seed, "fingerprint": params.fingerprint(), "width": params.width,
-             "height": params.height, "render_size": json.dumps(params.render_size),
-             "imu_samples": cfg.imu_samples_per_step,
+             "height": params.height, "imu_samples": cfg.imu_samples_per_step,
              "imu_dt": cfg.robot.step_duration / cfg.imu_samples_per_step, "depth_scale": DEPTH_SCALE,
              "config": json.dumps(asdict(cfg)), "params": json.dumps(params.shard_key())}
     write_shard_file(final, attrs, field_shapes(params.height, params.width, cfg.imu_samples_per_step),

@@ -26,7 +26,7 @@ from sims.executor import add_executor_args
 from sims.experiments.cli import add_backend_arg, check_episode_args, require_checkpoint
 from sims.experiments.columns import COLUMNS as ALL_COLUMNS
 from sims.experiments.provenance import checkpoint_digest, code_fingerprint
-from sims.localization import LocalizationMode
+from sims.localization import LocalizationMode, LocalizerSpec
 from sims.localization.refined import RefineFloors
 from sims.experiments.faults import Modality
 from sims.world.types import Split
@@ -68,6 +68,14 @@ class ExperimentRow:
     compass: bool = False
     background: bool = False
     travel: bool = False
+
+    def spec(self, backend: str, checkpoint: str | None) -> LocalizerSpec:
+        """The localizer this row runs, with fusion `backend` and the VOT at `checkpoint` (None
+        for the rows without a model)."""
+        return LocalizerSpec(self.mode, backend, checkpoint if self.model else None,
+                             refine=self.refine, accel=self.accel, refine_floors=self.floors,
+                             refine_rgb_only=self.rgb_only, compass=self.compass,
+                             refine_background=self.background, refine_travel=self.travel)
 
     @property
     def name(self) -> str:
@@ -404,7 +412,6 @@ def main(argv: list[str] | None = None) -> int:
     from sims.executor import run_unordered
     from sims.experiments.faults import Faults
     from sims.experiments.runner import EpisodeTask
-    from sims.localization import LocalizerSpec
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
     from vo_model.checkpoint import checkpoint_paths
@@ -443,10 +450,7 @@ def main(argv: list[str] | None = None) -> int:
                                       if (row.name, ep.episode_id) not in done]
     for name, i in run_order(missing, RunOrder(args.order)):
         row, ep = by_name[name], episodes[i]
-        spec = LocalizerSpec(row.mode, args.backend, str(checkpoints[row.model]) if row.model else None,
-                             refine=row.refine, accel=row.accel, refine_floors=row.floors,
-                             refine_rgb_only=row.rgb_only, compass=row.compass,
-                             refine_background=row.background, refine_travel=row.travel)
+        spec = row.spec(args.backend, str(checkpoints[row.model]) if row.model else None)
         todo.append((row.name, EpisodeTask(ep, spec, Faults(drop=row.drop), config,
                                            max_steps=args.max_steps)))
     if not log_path.is_file() or log_path.stat().st_size == 0:
