@@ -56,27 +56,15 @@ def _native_size(root: str) -> tuple[int, int]:
         return int(w), int(h)
 
 
-def _crop_rows(x: np.ndarray, aspect: float) -> np.ndarray:
-    """Centre rows of (N, H, W, ...) frames so that W / H = `aspect`, as the VO front end does
-    before it resizes: a crop keeps the horizontal field of view the model was trained with."""
-    h, w = x.shape[1:3]
-    rows = int(round(w / aspect))
-    if rows >= h:
-        return x
-    top = (h - rows) // 2
-    return x[:, top:top + rows]
-
-
 def vot_predictions(model: Any, data: Any, modalities: Sequence[str], batch_size: int = 64
                     ) -> tuple[np.ndarray, np.ndarray, float]:
     """VOT means (N, 3), covariances (N, 3, 3) and seconds per pair on `data` (a VODataset at the
     native size) with the given image modalities."""
     import torch
 
-    from .imageops import depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
+    from .imageops import crop_to_aspect, depth_to_tensor, resize_depth, resize_rgb, rgb_to_tensor
 
     cfg = model.config
-    aspect = cfg.frame_width / cfg.frame_height
     a = data.arrays
     means, covs = [], []
     model.eval()
@@ -87,7 +75,7 @@ def vot_predictions(model: Any, data: Any, modalities: Sequence[str], batch_size
             batch: dict[str, torch.Tensor] = {"action": torch.from_numpy(a["action"][sl])}
             for m in modalities:
                 for key in (f"{m}_t", f"{m}_t1"):
-                    x = _crop_rows(a[key][sl], aspect)
+                    x = crop_to_aspect(a[key][sl], cfg.frame_width, cfg.frame_height, axis=1)
                     if m == "rgb":
                         t = resize_rgb(rgb_to_tensor(x, key), cfg.frame_height, cfg.frame_width)
                         batch[key] = t.movedim(-3, -1)

@@ -11,7 +11,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["rgb_to_tensor", "depth_to_tensor", "resize_rgb", "resize_depth", "model_input"]
+__all__ = [
+    "rgb_to_tensor", "depth_to_tensor", "resize_rgb", "resize_depth", "model_input", "crop_to_aspect",
+]
 
 
 def _as_tensor(x) -> torch.Tensor:
@@ -70,6 +72,26 @@ def resize_depth(x: torch.Tensor, height: int, width: int) -> torch.Tensor:
     """Nearest-neighbour resize of (..., 1, H, W) depth: averaging would blend foreground with
     background and invalid zeros into depths that exist nowhere."""
     return _resize(x, height, width, "nearest")
+
+
+def crop_to_aspect(frames, width: int, height: int, axis: int = 0):
+    """The centre rows of `frames` (rows along `axis`, columns along `axis + 1`: 0 for one
+    (H, W, ...) frame, 1 for a batch (N, H, W, ...)) such that columns / rows = `width` / `height`,
+    the model's frame size in pixels. A frame already that wide or narrower is returned as it is.
+
+    Cropping, not squashing, is what keeps a resize to (height, width) at the focal length of the
+    training frames: those were rendered at (height, width) with the same horizontal field of view.
+    With an odd number of surplus rows the extra one is cut from the bottom. Works on numpy arrays
+    and torch tensors alike (a view, no copy)."""
+    if width <= 0 or height <= 0:
+        raise ValueError(f"width, height: expected positive sizes, got {width} x {height}")
+    h, w = frames.shape[axis], frames.shape[axis + 1]
+    rows = int(round(w * height / width))
+    if rows >= h:
+        return frames
+    top = (h - rows) // 2
+    index = (slice(None),) * axis + (slice(top, top + rows),)
+    return frames[index]
 
 
 def model_input(modality: str, frame, size: tuple[int, int] | None, name: str | None = None) -> torch.Tensor:

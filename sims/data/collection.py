@@ -146,13 +146,10 @@ def shrink_frames(obs: Observation, width: int, height: int) -> tuple[np.ndarray
     """RGB (height, width, 3) uint8 and depth (height, width) float32 metres of `obs` as the VO
     front end takes them: rows centre-cropped to the aspect width / height, RGB area-averaged (then
     rounded back to uint8), depth nearest-sampled (`vo_model.imageops.model_input`)."""
-    from vo_model.imageops import model_input
+    from vo_model.imageops import crop_to_aspect, model_input
 
-    h, w = obs.rgb.shape[:2]
-    rows = min(h, int(round(w * height / width)))
-    top = (h - rows) // 2
-    rgb = model_input("rgb", obs.rgb[top:top + rows], (height, width)).numpy()
-    depth = model_input("depth", obs.depth[top:top + rows], (height, width)).numpy()
+    rgb = model_input("rgb", crop_to_aspect(obs.rgb, width, height), (height, width)).numpy()
+    depth = model_input("depth", crop_to_aspect(obs.depth, width, height), (height, width)).numpy()
     return np.rint(rgb * 255.0).clip(0, 255).astype(np.uint8), depth.astype(np.float32)
 
 

@@ -72,23 +72,12 @@ class VoFrontEnd:
             return False
         return True
 
-    def _fit(self, img: np.ndarray) -> np.ndarray:
-        """Centre-crop rows so the frame has the model's aspect ratio before it is resized: the
-        training frames were rendered at that size with the same horizontal field of view, so a
-        crop (not a squash) keeps the focal length the same in both directions."""
-        cfg = self.model.config
-        h, w = img.shape[:2]
-        rows = int(round(w * cfg.frame_height / cfg.frame_width))
-        if rows < h:
-            top = (h - rows) // 2
-            img = img[top:top + rows]
-        return img
-
     def _model_input(self, modality: str, frame: np.ndarray) -> Any:
-        from vo_model.imageops import model_input
+        from vo_model.imageops import crop_to_aspect, model_input
 
         cfg = self.model.config
-        return model_input(modality, self._fit(frame), (cfg.frame_height, cfg.frame_width))
+        frame = crop_to_aspect(frame, cfg.frame_width, cfg.frame_height)
+        return model_input(modality, frame, (cfg.frame_height, cfg.frame_width))
 
     def present_modalities(self, step: StepResult, prev_obs: Observation) -> tuple[str, ...]:
         """The image modalities whose frames are present at both ends of the step ("rgb",

@@ -82,8 +82,9 @@ class PolicyConfig:
     forget_bumps: bool = True
     """When no window has a route to the goal, the cells bumps have marked go back to unknown and
     the plan is tried again. A bump is marked at the *estimated* pose, so a pose error can put its
-    arc into the doorway the route needs and wall the robot in; the camera re-maps a real
-    obstacle within a step."""
+    arc into the doorway the route needs and wall the robot in. A real obstacle the camera sees is
+    mapped again within a step; one it cannot see (below the camera's view or too close) is
+    bumped into and marked again."""
     mapper: MapperConfig = field(default_factory=MapperConfig)
     """Occupancy mapping settings (resolution, heights, ranges, log-odds)."""
 

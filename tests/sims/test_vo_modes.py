@@ -80,14 +80,17 @@ def test_front_end_converts_each_frame_once_and_predicts_what_the_model_does(env
     increments are exactly `VOT.predict` on the raw frames."""
     from sims.localization.vo import VoFrontEnd
     from sims.world.types import Action
+    from vo_model.imageops import crop_to_aspect
 
     fe = VoFrontEnd(checkpoint)
     prev = env.reset(episode_list(Split.VAL, 1, seed=3)[0])
     for action in (Action.FORWARD, Action.LEFT, Action.FORWARD):
         step = env.step(action)
         mean, cov = fe.predict(step, prev, action_only=False)
-        want, want_cov = fe.model.predict(int(action), rgb_t=fe._fit(prev.rgb), rgb_t1=fe._fit(step.obs.rgb),
-                                          depth_t=fe._fit(prev.depth), depth_t1=fe._fit(step.obs.depth))
+        w, h = fe.model.config.frame_width, fe.model.config.frame_height
+        want, want_cov = fe.model.predict(
+            int(action), rgb_t=crop_to_aspect(prev.rgb, w, h), rgb_t1=crop_to_aspect(step.obs.rgb, w, h),
+            depth_t=crop_to_aspect(prev.depth, w, h), depth_t1=crop_to_aspect(step.obs.depth, w, h))
         np.testing.assert_array_equal(mean, want)
         np.testing.assert_array_equal(cov, 0.5 * (want_cov + want_cov.T))
         prev = step.obs
