@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Evaluate the twin of this sitting (runs/vot_tiny_noinv_s4pp/best, copied here as
+# vot_tiny_noinv_s4pp) on the 4 000 val and test pairs, with both modalities and with each alone.
+#   bash results/sitting_s4pp_noinv/evaluate.sh [CHECKPOINT]
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+CKPT=${1:-results/sitting_s4pp_noinv/vot_tiny_noinv_s4pp}
+OUT=results/sitting_s4pp_noinv
+python -m sims.collect --split test --samples 4000 --size 80x40 --workers 2 --compression lzf --out data/vo_test
+for split in val test; do
+  python -m vo_model.evaluate --checkpoint "$CKPT" --data data/vo_$split \
+      --modalities rgb,depth depth rgb --threads 2 --json $OUT/eval_${split}.json > $OUT/eval_${split}.txt
+done
