@@ -33,13 +33,23 @@ def test_every_shipped_checkpoint_is_small_and_has_what_its_name_says():
         model, meta = load_checkpoint(shipped_checkpoint(name))
         assert model.config.modalities == modalities.get(name, ("rgb", "depth"))
         assert model.config.action_input == (name != "vot_tiny_noact")
-        # Every checkpoint has the same lineage: its first release, a 2-epoch fine-tune on 60 000
-        # pairs, then the sitting recorded here: 5 epochs of batch 64 over the same 150 000 pairs,
-        # with only the turns mirrored, started from the previous release of the same name.
+        # Every checkpoint has its first release, a 2-epoch fine-tune on 60 000 pairs and 5 epochs
+        # of batch 64 over the same 150 000 pairs (vo_train_s3), each started from the previous
+        # release of the same name with only the turns mirrored. The pair of the modality-drop
+        # experiment had one more sitting, recorded here: 2 epochs over 200 000 new pairs
+        # (vo_train_s4), the turns mirrored about the renderer's principal point.
+        train = meta["metadata"]["train_config"]
         assert meta["metadata"]["init"] == name
-        assert meta["metadata"]["train_state"]["global_step"] == 11715
-        assert meta["metadata"]["data"] == ["vo_train_s3"]
-        assert meta["metadata"]["train_config"]["mirror"] == "turns"
+        assert train["mirror"] == "turns"
+        if name in ("vot_tiny", "vot_tiny_noinv"):
+            assert meta["metadata"]["train_state"]["global_step"] == 6250
+            assert meta["metadata"]["data"] == ["vo_train_s4"]
+            assert train["mirror_axis"] == "principal_point"
+            both_always = train["modality_probs"] == {"rgb+depth": 1.0}
+            assert both_always == (name == "vot_tiny_noinv")
+        else:
+            assert meta["metadata"]["train_state"]["global_step"] == 11715
+            assert meta["metadata"]["data"] == ["vo_train_s3"]
     # The model without the action gives one answer whatever the action.
     model, _ = load_checkpoint(shipped_checkpoint("vot_tiny_noact"))
     h, w = model.config.frame_height, model.config.frame_width
