@@ -44,6 +44,13 @@
 #   cards and loop/; eval_released_test.json is the comparison against the release of its time.
 #   When the candidates become the shipped checkpoints, step 6 writes their cards in
 #   vo_model/weights.
+# - results/release_axis_planner/, results/planner_recovery/, results/resize_gap/,
+#   results/intrinsics_axis/, results/mirror_tta/, results/sitting_s4pp/ (but for the copy of its
+#   checkpoint that is now vo_model/weights/vot_tiny) and results/sitting_s4pp_noinv/: each is a
+#   comparison of its time (before/after a code change, or a candidate against the release it was
+#   measured beside); rerunning it with the current checkpoints would compare a release with
+#   itself. results/release_s4pp/run.sh ran this release's most-quoted rows first (into the tables
+#   below, so the steps here find them done) and summary.py prints its table.
 # - README figures that come from no command of this script and are typed by hand: the VO table
 #   and its prose ("The VO model"), "The mirror and the robot's drift", the refinement table
 #   ("Geometric refinement"), the loop_refine and test-split tables (with the first release's
