@@ -5,13 +5,14 @@
 # an interrupted run started again keeps the episodes it logged. After each table's priority rows
 # the whole table is written again from its log (--no-run --keep-stale), so a table holds the new
 # rows beside the older ones, which it lists as stale ("stale" in table.json).
-#   bash results/release_s4pp/run.sh [PART...]   # parts: pairs loop test experiments (default: all)
+#   bash results/release_s4pp/run.sh [PART...]   # parts: pairs loop test experiments compass
+#                                                # (default: all)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${PYTHON:-python}
 WORKERS=${WORKERS:-2}
 parts=("$@")
-(( ${#parts[@]} )) || parts=(pairs loop test experiments)
+(( ${#parts[@]} )) || parts=(pairs loop test experiments compass)
 
 rows() {  # rows OUT ARGS... -- ROW...: run those rows (resumable), then rewrite OUT's whole table
   local out=$1; shift
@@ -38,6 +39,11 @@ for part in "${parts[@]}"; do
       rows results/experiments --episodes 100 -- \
         oracle "fused (inv)" "vo (inv)" "fused (inv) - rgb" "fused (inv) - depth" \
         "fused (noinv)" "vo (noinv)" "fused (noinv) - depth" "fused+refine+accel (inv)" ;;
-    *) echo "unknown part: $part (pairs loop test experiments)" >&2; exit 2 ;;
+    compass)  # depth dropped, the heading from the Manhattan-world compass: val and test
+      rows results/loop_refine --episodes 100 --noinv-checkpoint none -- \
+        "fused+refine+accel+compass (inv) - depth"
+      rows results/test_split --split test --seed 1 --episodes 50 --noinv-checkpoint none -- \
+        "fused+refine+accel+compass (inv) - depth" ;;
+    *) echo "unknown part: $part (pairs loop test experiments compass)" >&2; exit 2 ;;
   esac
 done

@@ -19,6 +19,7 @@ ROWS = [
     ("val 100", "loop_refine", "fused+refine+accel+bg+travel (inv) - rgb", "loop_refine"),
     ("val 100", "loop_refine", "fused+refine+accel (inv)", "loop_refine"),
     ("val 100", "loop_refine", "fused+refine+accel (inv) - depth", "loop_refine"),
+    ("val 100", "loop_refine", "fused+refine+accel+compass (inv) - depth", "loop_refine"),
     ("val 100", "experiments", "oracle", "release_axis_planner/val"),
     ("val 100", "experiments", "fused (inv)", "sitting_s4pp/loop_fused_shipped"),
     ("val 100", "experiments", "vo (inv)", "release_axis_planner/val_vo"),
@@ -31,6 +32,7 @@ ROWS = [
     ("test 50", "test_split", "oracle", "release_axis_planner/test"),
     ("test 50", "test_split", "fused+refine+accel+bg+travel (inv)", "release_axis_planner/test"),
     ("test 50", "test_split", "fused+refine+accel+bg+travel (inv) - rgb", "test_split"),
+    ("test 50", "test_split", "fused+refine+accel+compass (inv) - depth", "release_axis_planner/test_more"),
 ]
 
 
