@@ -6,6 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 CKPT=${1:-results/sitting_s4pp_noinv/vot_tiny_noinv_s4pp}
 OUT=results/sitting_s4pp_noinv
+python -m sims.collect --split val --samples 4000 --size 80x40 --workers 2 --compression lzf --out data/vo_val
 python -m sims.collect --split test --samples 4000 --size 80x40 --workers 2 --compression lzf --out data/vo_test
 for split in val test; do
   python -m vo_model.evaluate --checkpoint "$CKPT" --data data/vo_$split \
