@@ -23,11 +23,12 @@
 # Not regenerated here (each checked; why):
 # - results/compass/: python -m vo_model.evaluate_compass reads single RGB frames
 #   (vo_model.manhattan); no VOT.
-# - results/accel_calibration/ and results/refine_floors/: these DO run the shipped VOT
+# - results/accel_calibration/, results/refine_cov_scale/ and results/refine_floors/: these DO run the shipped VOT
 #   (fused+refine episodes on train: sims/experiments/accel_calibration.py line 68,
-#   sims/experiments/refine_floors.py via run_fit_episodes), but they are the fits behind code
-#   constants (sims/localization/wheel_imu.py ACCEL_CALIBRATION; sims/localization/refined.py
-#   LOOP_COV_FLOORS, DEPTH_FIT_FLOORS) and the last release kept them, as it kept results/refine's
+#   sims/experiments/refine_floors.py and refine_cov_scale.py via run_fit_episodes), but they are
+#   the fits behind code constants (sims/localization/wheel_imu.py ACCEL_CALIBRATION;
+#   sims/localization/refined.py LOOP_COV_FLOORS, DEPTH_FIT_FLOORS, LOOP_COV_SCALE) and the last
+#   release kept them (but for LOOP_COV_SCALE, fitted after it), as it kept results/refine's
 #   train files (results/refine/README.md, last paragraph). Steps 2 and 3 below rerun them, opt-in
 #   only: a release that refits must also decide whether to update those constants, which changes
 #   the episode-code fingerprint and makes every episode record stale (the non-VOT rows oracle,
@@ -224,7 +225,7 @@ experiments() {  # python -m sims.experiments, resumable: stale episodes run aga
 STEPS=(
   "data|0|prerequisite collections, only what is missing or unfinished: data/vo_val (4 000 val pairs at 80x40) and the refinement's 600 val / 600 test pairs at 341x192 (README 'Collecting VO training data': 44 000 pairs at 80x40 took 5.5 min with 2 workers)"
   "accel_calibration|1|[opt-in] results/accel_calibration/train.json: the accelerometer scale fit on 40 train episodes of fused+refine+accel (duration not stated)"
-  "refine_floors|1|[opt-in] results/refine_floors/{rgbd,rgbd_depth_fit,depth,rgb}.json: the loop floors fitted on 40 train episodes per alignment mode (duration not stated)"
+  "refine_floors|1|[opt-in] results/refine_cov_scale/train{,_low}.json: the loop's variance factor on the refinement's covariance, 9 factors x 40 train episodes in two runs (train.json, train_low.json; about 3 min a factor on 2 workers); results/refine_floors/{rgbd,rgbd_depth_fit,depth,rgb}.json: the loop floors fitted on 40 train episodes per alignment mode (duration not stated)"
   "evals|0|results/mirror_ab/eval_released_<name>_val.json for the five checkpoints (the cards' --eval; 1.5 min for the five on 2 cores in the last release's run)"
   "refine|0|results/refine/{val,test}_341x192{,_at_170x96}{,_wheels}.json: the refinement started from vot_tiny on 600 pairs a split (9.4 min for the eight in the last release's run, 2 cores)"
   "cards|0|vo_model/weights/MODEL_CARD.md and MODEL_CARD_vot_tiny_{noact,depth,rgb}.md from steps 4-5 (formatting only: seconds)"
@@ -267,12 +268,21 @@ step_accel_calibration() {
 }
 
 # 3. [opt-in] README "Fused with the geometric refinement" (python -m sims.experiments.refine_floors,
-#    results/refine_floors/) and the comments on LOOP_COV_FLOORS / DEPTH_FIT_FLOORS in
-#    sims/localization/refined.py (lines 33-34, 49-50). The current code writes the global floors
+#    results/refine_floors/; python -m sims.experiments.refine_cov_scale, results/refine_cov_scale/)
+#    and the comments on LOOP_COV_FLOORS / LOOP_COV_SCALE / DEPTH_FIT_FLOORS in
+#    sims/localization/refined.py. The current code writes the global floors
 #    and the depth-fit ones into one JSON, so rgbd.json (written before the depth-fit split,
 #    commit 36b9517) and rgbd_depth_fit.json (commit 816c339) come from one run now.
 #    UNKNOWN: their --out (no command names the files).
 step_refine_floors() {
+  # The loop's variance factor first (sims/localization/refined.py LOOP_COV_SCALE): the floors are
+  # fitted against the covariance that factor gives. Two runs, as the record was made (the first
+  # grid's best, 0.3, was its smallest factor, so the smaller ones ran after it); together they
+  # are the command's default grid.
+  run "$PY" -m sims.experiments.refine_cov_scale --split train --episodes 40 --seed 1 --workers 2 \
+    --scales 0.3 0.4 0.5 0.6 0.7 1.0 --out results/refine_cov_scale/train.json
+  run "$PY" -m sims.experiments.refine_cov_scale --split train --episodes 40 --seed 1 --workers 2 \
+    --scales 0.15 0.2 0.25 --out results/refine_cov_scale/train_low.json
   run "$PY" -m sims.experiments.refine_floors --split train --episodes 40 --seed 1 --workers 2 \
     --out results/refine_floors/rgbd_depth_fit.json
   run cp results/refine_floors/rgbd_depth_fit.json results/refine_floors/rgbd.json

@@ -77,7 +77,8 @@ def resize_depth(x: torch.Tensor, height: int, width: int) -> torch.Tensor:
 def crop_to_aspect(frames, width: int, height: int, axis: int = 0):
     """The centre rows of `frames` (rows along `axis`, columns along `axis + 1`: 0 for one
     (H, W, ...) frame, 1 for a batch (N, H, W, ...)) such that columns / rows = `width` / `height`,
-    the model's frame size in pixels. A frame already that wide or narrower is returned as it is.
+    the model's frame size in pixels. A frame already at least that wide (columns / rows >= `width` /
+    `height`: nothing to crop) is returned as it is.
 
     Cropping, not squashing, is what keeps a resize to (height, width) at the focal length of the
     training frames: those were rendered at (height, width) with the same horizontal field of view.

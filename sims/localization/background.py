@@ -29,7 +29,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from sims.localization.refined import RefinedStep, RefineFloors, StepRefiner, refines_pair
+from sims.localization.refined import (RefinedStep, RefineFloors, StepRefiner, check_cov_scale, loop_params,
+                                      refines_pair)
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
 __all__ = ["BackgroundRefiner", "cached_background_refiner"]
@@ -166,13 +167,16 @@ _CACHE: dict[tuple, BackgroundRefiner] = {}
 
 
 def cached_background_refiner(camera: CameraIntrinsics, floors: RefineFloors | bool = RefineFloors.NONE,
-                              rgb_only: bool = False) -> BackgroundRefiner:
+                              rgb_only: bool = False, cov_scale: float | None = None) -> BackgroundRefiner:
     """One `BackgroundRefiner` (and child process) per setting in this process, reused by every
-    episode it runs (like `sims.localization.cached_front_end`); stopped at exit."""
-    key = (camera, RefineFloors.of(floors), rgb_only)
+    episode it runs (like `sims.localization.cached_front_end`); stopped at exit. `cov_scale`:
+    the loop's variance factor on the pair-level calibration (`loop_params`; None: its default)."""
+    cov_scale = check_cov_scale(cov_scale)
+    key = (camera, RefineFloors.of(floors), rgb_only, cov_scale)
     ref = _CACHE.get(key)
     if ref is None:
-        ref = _CACHE[key] = BackgroundRefiner(camera, floors=floors, rgb_only=rgb_only)
+        params = None if cov_scale is None else loop_params(floors=floors, cov_scale=cov_scale)
+        ref = _CACHE[key] = BackgroundRefiner(camera, params, floors=floors, rgb_only=rgb_only)
     ref.discard()
     return ref
 

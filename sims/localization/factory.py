@@ -18,7 +18,7 @@ from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.compass import CompassUse
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
-from sims.localization.refined import RefineFloors, StepRefiner
+from sims.localization.refined import RefineFloors, StepRefiner, check_cov_scale, loop_params
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import ACCEL_CALIBRATION, WheelImuLocalizer, estimator_config_for
 from sims.world.config import WheelConfig
@@ -64,7 +64,9 @@ class LocalizerSpec:
     episodes: averaged NEES in its band on 75 % of steps against 94 % with it), and whether the
     alignment of a FORWARD step without a collision gets the length of the translation the wheels
     measured (`refine_travel`; `sims.localization.refined.wheel_travel`, `vo_model.refine`'s
-    travel check)."""
+    travel check), and the variance factor on the refinement's pair-level calibration in the loop
+    (`refine_cov_scale`, a number > 0; None: `sims.localization.refined.LOOP_COV_SCALE`, what
+    `sims.experiments.refine_cov_scale` fits)."""
 
     mode: LocalizationMode
     backend: str = "ekf"
@@ -78,6 +80,7 @@ class LocalizerSpec:
     compass: CompassUse | bool = CompassUse.NO_DEPTH
     refine_background: bool = False
     refine_travel: bool = False
+    refine_cov_scale: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.mode, LocalizationMode):
@@ -98,6 +101,7 @@ class LocalizerSpec:
         if not isinstance(self.compass, (bool, str)):
             raise TypeError(f"compass must be a CompassUse or a bool, got {self.compass!r}")
         object.__setattr__(self, "compass", CompassUse.of(self.compass))
+        object.__setattr__(self, "refine_cov_scale", check_cov_scale(self.refine_cov_scale, "refine_cov_scale"))
         for name in ("refine_background", "refine_travel"):
             if getattr(self, name) and not self.refines:
                 raise ValueError(f"{name} needs the refinement (mode fused with refine=True)")
@@ -181,8 +185,11 @@ def _refiner(spec: LocalizerSpec, camera: Any) -> Any:
     if spec.refine_background:
         from sims.localization.background import cached_background_refiner
 
-        return cached_background_refiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
-    return StepRefiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
+        return cached_background_refiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only,
+                                         cov_scale=spec.refine_cov_scale)
+    params = None if spec.refine_cov_scale is None else loop_params(floors=spec.refine_floors,
+                                                                   cov_scale=spec.refine_cov_scale)
+    return StepRefiner(camera, params, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
 
 
 def _compass(camera: Any) -> Any:

@@ -9,6 +9,7 @@ Frames: increments are the body at t1 in the body frame at t0 (REP-103; metres, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any
@@ -18,7 +19,7 @@ import numpy as np
 from sims.world.config import WheelConfig
 from sims.world.types import Action, CameraIntrinsics, Observation, StepResult
 
-__all__ = ["LOOP_COV_FLOORS", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
+__all__ = ["LOOP_COV_FLOORS", "LOOP_COV_SCALE", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
            "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refines_pair", "step_floors", "wheel_travel"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
@@ -40,6 +41,19 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
     "depth": (0.00564, 0.01324, 0.000311),
     "rgb": (0.0, 0.01958, 0.008708),
 }
+
+
+# Variance factor (dimensionless, every mode and axis) on the pair-level calibration of
+# vo_model.refine in the loop. That calibration puts 95 % of a collected pair's errors within
+# 2 sigma, but the errors are heavy-tailed (in the loop the median squared error of a refined
+# step is 3-7 % of its claimed variance), so over an episode, where the variances add, the fused
+# covariance was too large: 30 val episodes of the default localizer, averaged NEES 1.50, inside
+# its 95 % band on 57 % of steps (43 % below). The factor is the one whose episodes keep the
+# averaged NEES inside its band on the most steps: 40 train episodes (seed 1), 84 % at 0.3
+# against 3 % at 1.0, by `python -m sims.experiments.refine_cov_scale` (results/refine_cov_scale/).
+# Checked on 30 val episodes: 87 % in the band, NEES 2.37; 30 test episodes (seed 1): 83 %, 2.52.
+# LOOP_COV_FLOORS (opt-in) were fitted before it, at a factor of 1.
+LOOP_COV_SCALE = 0.3
 
 
 # The same fit split by `depth_at_floor`: per depth-using mode, (floors of the results whose depth
@@ -95,12 +109,24 @@ def step_floors(mode: str, diagnostics: dict[str, float]) -> tuple[float, float,
     return fit[0] if depth_at_floor(mode, diagnostics) else fit[1]
 
 
+def check_cov_scale(cov_scale: Any, name: str = "cov_scale") -> float | None:
+    """`cov_scale` as a float, or None; a ValueError naming `name` unless it is a finite number > 0."""
+    if cov_scale is None:
+        return None
+    if isinstance(cov_scale, bool) or not isinstance(cov_scale, (int, float)) or not math.isfinite(cov_scale) \
+            or cov_scale <= 0:
+        raise ValueError(f"{name} must be a finite number > 0 or None, got {cov_scale!r}")
+    return float(cov_scale)
+
+
 def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineFloors = False,
-                iterations: tuple[int, ...] | None = None) -> Any:
+                iterations: tuple[int, ...] | None = None, cov_scale: float | None = None) -> Any:
     """The `vo_model.refine.RefineParams` of the loop: alignment at `size` with OpenCV's
     `iterations` per pyramid level (finest first; None: the pair-level default 20/10/5), and the
-    pair-level covariance calibration, with `LOOP_COV_FLOORS` added to its floors when `floors` is
-    GLOBAL (or True). DEPTH_FIT floors depend on each result and are added by `StepRefiner`.
+    pair-level covariance calibration with its variance factors multiplied by `cov_scale` (None:
+    `LOOP_COV_SCALE`; 1.0: the pair-level calibration as it is), with `LOOP_COV_FLOORS` added to
+    its floors when `floors` is GLOBAL (or True). DEPTH_FIT floors depend on each result and are
+    added by `StepRefiner`.
 
     About half the iterations (10, 6, 4) take about 4 ms a pair off and change no pair-level
     figure by more than noise, but in the loop they cost: 100 val episodes, fused+refine+accel S
@@ -108,11 +134,14 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     (README, "Fused with the geometric refinement"); hence the default."""
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
+    factor = check_cov_scale(cov_scale)
+    factor = LOOP_COV_SCALE if factor is None else factor
     calibration = {}
     glob = RefineFloors.of(floors) is RefineFloors.GLOBAL
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
         extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
-        calibration[mode] = (scale, tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
+        calibration[mode] = (tuple(factor * float(c) for c in scale),
+                             tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
     extra = {} if iterations is None else {"iterations": tuple(iterations)}
     return RefineParams(size=size, cov_calibration=calibration, **extra)
 

@@ -48,14 +48,14 @@ def test_refined_errors_group_by_mode_and_wrap_yaw():
 def test_loop_params_add_the_floors_in_quadrature():
     from vo_model.refine import DEFAULT_COV_CALIBRATION
 
-    params = loop_params(floors=True)
+    params = loop_params(floors=True, cov_scale=1.0)
     assert params.size == (170, 96)
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
         got_scale, got_floor = params.cov_calibration[mode]
         assert got_scale == scale
         np.testing.assert_allclose(got_floor, np.hypot(floor, LOOP_COV_FLOORS[mode]))
-    # Off by default: the pair-level calibration as it is.
-    assert loop_params().cov_calibration == dict(DEFAULT_COV_CALIBRATION)
+    # Off by default: the pair-level calibration as it is, with the loop's variance factor.
+    assert loop_params(cov_scale=1.0).cov_calibration == dict(DEFAULT_COV_CALIBRATION)
 
 
 def test_cli_fits_floors_on_a_short_episode_and_refuses_bad_arguments(tmp_path, capsys):
