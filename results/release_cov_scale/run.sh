@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# The records that LOOP_COV_SCALE (sims/localization/refined.py, results/refine_cov_scale) changes,
+# most-quoted first: the default localizer's consistency on val and test (the issue's loop target),
+# then every navigation row that runs the refinement, into the tables' own folders (so
+# results/regenerate.sh, run later, finds them done). Rows without the refinement (the paper's
+# vo / fused rows, the oracle) do not run it and are left for regenerate.sh: their episodes do
+# not depend on the factor, but the episode-code fingerprint lists them as stale. Each table
+# command resumes; the consistency runs rewrite their folders.
+#   bash results/release_cov_scale/run.sh [PART...]   # parts: consistency loop test experiments
+#                                                     # consistency_table loop_rest test_rest
+#                                                     # (default: the first five)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+PY=${PYTHON:-python}
+WORKERS=${WORKERS:-2}
+parts=("$@")
+(( ${#parts[@]} )) || parts=(consistency loop test experiments consistency_table)
+DEFAULT_FLAGS=(--mode fused --episodes 30 --accel --refine-background --refine-travel)
+
+rows() {  # rows OUT ARGS... -- ROW...: run those rows (resumable), then rewrite OUT's whole table
+  local out=$1; shift
+  local args=()
+  while [[ $1 != -- ]]; do args+=("$1"); shift; done
+  shift
+  "$PY" -m sims.experiments "${args[@]}" --rows "$@" --workers "$WORKERS" --rerun-stale --order rows \
+      --out "$out"
+  "$PY" -m sims.experiments "${args[@]}" --no-run --keep-stale --out "$out"
+}
+
+for part in "${parts[@]}"; do
+  case $part in
+    consistency)  # the default localizer of sims/run.py: val (the consistency table's episodes), test
+      "$PY" -m sims.experiments.consistency "${DEFAULT_FLAGS[@]}" --workers "$WORKERS" \
+        --out results/release_cov_scale/consistency_val
+      "$PY" -m sims.experiments.consistency "${DEFAULT_FLAGS[@]}" --split test --seed 1 --workers "$WORKERS" \
+        --out results/release_cov_scale/consistency_test ;;
+    loop)  # the default localizer, RGB dropped, and the refined rows the README quotes
+      rows results/loop_refine --episodes 100 --noinv-checkpoint none -- \
+        "fused+refine+accel+bg+travel (inv)" "fused+refine+accel+bg+travel (inv) - rgb" \
+        "fused+refine+accel (inv)" "fused+refine+accel (inv) - depth" \
+        "fused+refine+accel+compass (inv) - depth" ;;
+    test)
+      rows results/test_split --split test --seed 1 --episodes 50 --noinv-checkpoint none -- \
+        "fused+refine+accel+bg+travel (inv)" "fused+refine+accel+bg+travel (inv) - rgb" \
+        "fused+refine+accel+compass (inv) - depth" ;;
+    experiments)  # the modality-drop table's one refined row
+      rows results/experiments --episodes 100 -- "fused+refine+accel (inv)" ;;
+    consistency_table)  # results/consistency and README's consistency block (regenerate.sh step 11)
+      bash results/regenerate.sh consistency ;;
+    loop_rest)  # the refined loop table's other rows (regenerate.sh step 9 resumes with them)
+      bash results/regenerate.sh loop_refine ;;
+    test_rest)
+      bash results/regenerate.sh test_split ;;
+    *) echo "unknown part: $part (consistency loop test experiments consistency_table loop_rest test_rest)" >&2
+       exit 2 ;;
+  esac
+done
