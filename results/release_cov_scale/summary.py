@@ -22,7 +22,7 @@ ROWS = [
     ("val 100", "loop_refine", "fused+refine+accel (inv)"),
     ("val 100", "loop_refine", "fused+refine+accel (inv) - depth"),
     ("val 100", "loop_refine", "fused+refine+accel+compass (inv) - depth"),
-    ("val 100", "experiments", "fused+refine+accel (inv)"),
+    ("val 100 (modality-drop table)", "experiments", "fused+refine+accel (inv)"),
     ("test 50", "test_split", "fused+refine+accel+bg+travel (inv)"),
     ("test 50", "test_split", "fused+refine+accel+bg+travel (inv) - rgb"),
     ("test 50", "test_split", "fused+refine+accel+compass (inv) - depth"),
