@@ -14,15 +14,8 @@ WORKERS=${WORKERS:-2}
 parts=("$@")
 (( ${#parts[@]} )) || parts=(pairs loop test experiments compass)
 
-rows() {  # rows OUT ARGS... -- ROW...: run those rows (resumable), then rewrite OUT's whole table
-  local out=$1; shift
-  local args=()
-  while [[ $1 != -- ]]; do args+=("$1"); shift; done
-  shift
-  "$PY" -m sims.experiments "${args[@]}" --rows "$@" --workers "$WORKERS" --rerun-stale --order rows \
-      --out "$out"
-  "$PY" -m sims.experiments "${args[@]}" --no-run --keep-stale --out "$out"
-}
+# shellcheck source=../experiment_rows.sh
+source results/experiment_rows.sh  # rows OUT ARGS... -- ROW...
 
 for part in "${parts[@]}"; do
   case $part in
