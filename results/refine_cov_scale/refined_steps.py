@@ -15,6 +15,10 @@ import argparse
 import numpy as np
 
 
+def _f3(values) -> str:
+    return " / ".join(f"{x:.3f}" for x in values)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--factor", type=float, default=1.0, help="variance factor (default 1.0: pair-level)")
@@ -44,12 +48,11 @@ def main() -> int:
     print(f"{args.episodes} train episodes (seed 1), factor {args.factor:g}: per mode and action, steps; "
           "median e^2/var x / y / yaw; mean e^2/var; share within 2 sigma")
     for mode, (err, var, _) in refined_errors(results).items():
-        acts = np.array(actions[mode])
+        acts = np.array(actions[mode])  # refined_errors keeps each mode's steps in episode order
         for a in sorted(set(acts.tolist())):
             z = err[acts == a] ** 2 / var[acts == a]
-            f3 = lambda v: " / ".join(f"{x:.3f}" for x in v)  # noqa: E731
-            print(f"{mode:5s} {Action(a).name:8s} {len(z):5d}  median {f3(np.median(z, 0))}  mean "
-                  f"{f3(z.mean(0))}  2 sigma {f3((z <= 4.0).mean(0))}")
+            print(f"{mode:5s} {Action(a).name:8s} {len(z):5d}  median {_f3(np.median(z, 0))}  mean "
+                  f"{_f3(z.mean(0))}  2 sigma {_f3((z <= 4.0).mean(0))}")
     return 0
 
 

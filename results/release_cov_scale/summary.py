@@ -44,10 +44,12 @@ def _show(rev: str, path: str) -> str:
     return subprocess.check_output(["git", "show", f"{rev}:{path}"], cwd=ROOT, text=True)
 
 
-def _consistency(r: dict) -> str:
+def _consistency(r: dict, sep: str = " | ") -> str:
+    """NEES mean / median, the band shares and the 2-sigma shares of a consistency.json, `sep` between."""
     x, y, yaw = r["two_sigma"]
-    return (f"{r['nees_mean']:.2f} / {r['nees_median']:.2f} | {100 * r['band_inside']:.0f} / "
-            f"{100 * r['band_above']:.0f} / {100 * r['band_below']:.0f} % | {x:.2f} / {y:.2f} / {yaw:.2f}")
+    return sep.join([f"{r['nees_mean']:.2f} / {r['nees_median']:.2f}",
+                     f"{100 * r['band_inside']:.0f} / {100 * r['band_above']:.0f} / {100 * r['band_below']:.0f} %",
+                     f"{x:.2f} / {y:.2f} / {yaw:.2f}"])
 
 
 def main() -> int:
@@ -62,9 +64,8 @@ def main() -> int:
         if not path.is_file():
             continue
         now = json.loads(path.read_text())
-        was = "—" if before is None else _consistency(json.loads(_show(args.before, before)))
-        print(f"| {label} | S {now['success']:.2f}, {now['steps']} steps | {_consistency(now)} | "
-              + was.replace(" | ", "; ") + " |")
+        was = "—" if before is None else _consistency(json.loads(_show(args.before, before)), "; ")
+        print(f"| {label} | S {now['success']:.2f}, {now['steps']} steps | {_consistency(now)} | {was} |")
     print()
     print("| split | row | S | SPL | SoftSPL | d_g m | ATE m | goal err m | before: S / SPL / goal err |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")

@@ -7,11 +7,10 @@ The refinement's covariance (`vo_model.refine`) is calibrated on collected frame
 loop a few accepted alignments are far off (they stay at a wrong start in scenes whose geometry
 leaves a direction unobserved, with a small claimed sigma), and a filter that believes the sigma
 carries that error for the rest of the episode. This runs `fused` episodes with the refinement
-and its covariance without floors (the pair-level calibration times the loop's variance factor,
-`sims.localization.refined.LOOP_COV_SCALE`; the current floors were fitted when that factor was
-1) (the estimate steering the robot, as in `sims/run.py`) and,
-over every refined step that passed
-the failure check, fits per mode and axis (x, y in the body frame at t0, yaw) the floor f with
+and its covariance without floors, the pair-level calibration times the loop's variance factor
+`sims.localization.refined.LOOP_COV_SCALE` (the current floors were fitted when that factor was
+1), the estimate steering the robot as in `sims/run.py`, and over every refined step that passed
+the failure check fits per mode and axis (x, y in the body frame at t0, yaw) the floor f with
 
     mean_k  e_k^2 / (sigma_k^2 + f^2) = 1,
 
