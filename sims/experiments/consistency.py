@@ -2,6 +2,7 @@
 
     python -m sims.experiments.consistency --episodes 20 --mode fused --out results/consistency
     python -m sims.experiments.consistency --episodes 20 --mode fused --no-refine --accel ...
+    python -m sims.experiments.consistency --episodes 20 --mode fused --drop rgb ...   (depth alone)
 
 Runs each episode with the given localization (the estimate steers the robot, as in
 `sims/run.py`) and compares, at every step, the estimate with the true pose in the episode's start
@@ -35,6 +36,7 @@ import numpy as np
 from fusion import se2
 from fusion.metrics import chi2_band, nees
 from sims.executor import add_executor_args
+from sims.experiments.faults import Faults, Modality
 from sims.experiments.cli import (add_backend_arg, check_episode_args, require_checkpoint, run_tasks,
                                   write_readme_section)
 from sims.localization import LocalizationMode
@@ -46,6 +48,7 @@ __all__ = ["start_frame_errors", "consistency", "format_table", "main"]
 README_BEGIN = "<!-- consistency:begin -->"
 README_END = "<!-- consistency:end -->"
 MODES = (LocalizationMode.WHEEL_IMU, LocalizationMode.FUSED)
+IMAGE_MODALITIES = (Modality.RGB, Modality.DEPTH)
 
 
 def start_frame_errors(start, true_path: np.ndarray, est_path: np.ndarray) -> np.ndarray:
@@ -167,6 +170,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "(the default when the flag is given alone; LOOP_COV_FLOORS on every step) or "
                          "depth_fit (DEPTH_FIT_FLOORS, by whether the depth residual reached its floor); "
                          "sims.localization.refined")
+    ap.add_argument("--drop", nargs="+", default=[], choices=[m.value for m in IMAGE_MODALITIES],
+                    help="image modalities localization never gets, as the ' - rgb' / ' - depth' rows "
+                         "of python -m sims.experiments (the policy's depth map keeps them; default: none)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH", help="VOT checkpoint (default: shipped)")
     add_executor_args(ap, "episode")
     ap.add_argument("--out", default="results/consistency", help="output folder")
@@ -204,6 +210,11 @@ def main(argv: list[str] | None = None) -> int:
     from sims.nav.episodes import episode_list
     from sims.world.config import SimConfig
 
+    drop = frozenset(Modality(m) for m in args.drop)
+    if drop and mode is not LocalizationMode.FUSED:
+        ap.error("--drop needs --mode fused (wheel_imu reads no images)")
+    if drop == set(IMAGE_MODALITIES):
+        ap.error("--drop: with both rgb and depth dropped fused is wheel_imu; run --mode wheel_imu")
     if mode is not LocalizationMode.FUSED or args.no_refine:
         for flag, given in (("--refine-floors", args.refine_floors != "none"),
                             ("--refine-background", args.refine_background), ("--refine-travel", args.refine_travel)):
@@ -213,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
                          accel=args.accel, refine_floors=args.refine_floors,
                          refine_background=args.refine_background, refine_travel=args.refine_travel)
     episodes = episode_list(Split(args.split), args.episodes, seed=args.seed)
-    tasks = [EpisodeTask(ep, spec, sim_config=SimConfig(), max_steps=args.max_steps) for ep in episodes]
+    faults = Faults(drop=drop)
+    tasks = [EpisodeTask(ep, spec, faults=faults, sim_config=SimConfig(), max_steps=args.max_steps)
+             for ep in episodes]
     results = run_tasks(tasks, args)  # in episode order, so the figures do not depend on timing
     runs = [(start_frame_errors(r.start, r.true_path, r.est_path), r.est_cov) for r in results]
     success = [r.metrics.success for r in results]
@@ -223,8 +236,10 @@ def main(argv: list[str] | None = None) -> int:
         e["success"] = bool(success[e["run"]])
     name = (mode.value + ("+refine" if spec.refines else "") + ("+accel" if args.accel else "")
             + {"none": "", "global": "+floors", "depth_fit": "+depth-fit floors"}[args.refine_floors]
-            + ("+bg" if spec.refine_background else "") + ("+travel" if spec.refine_travel else ""))
+            + ("+bg" if spec.refine_background else "") + ("+travel" if spec.refine_travel else "")
+            + "".join(f" - {m.value}" for m in IMAGE_MODALITIES if m in drop))
     report = {"localization": name, "backend": args.backend, "split": args.split, "seed": args.seed,
+              "drop": sorted(m.value for m in drop),
               "success": float(np.mean(success)), **report}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -100,3 +100,23 @@ def test_tabulate_writes_the_readme_table(tmp_path, capsys):
     assert row in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["--tabulate", str(tmp_path / "none.json")])
+
+
+def test_drop_runs_the_localizer_without_that_modality(tmp_path, capsys):
+    base = ["--mode", "fused", "--no-refine", "--episodes", "1", "--max-steps", "8", "--workers", "1"]
+    assert main(base + ["--out", str(tmp_path / "all")]) == 0
+    assert main(base + ["--drop", "depth", "--out", str(tmp_path / "rgb")]) == 0
+    full = json.loads((tmp_path / "all" / "consistency.json").read_text())
+    rgb = json.loads((tmp_path / "rgb" / "consistency.json").read_text())
+    assert (full["localization"], full["drop"]) == ("fused", [])
+    assert (rgb["localization"], rgb["drop"]) == ("fused - depth", ["depth"])
+    # The same episode and noise, but the VOT sees RGB alone: the estimate, hence its error, moves.
+    assert rgb["per_episode"][0]["final_error"] != full["per_episode"][0]["final_error"]
+    capsys.readouterr()
+    for argv, message in ((["--mode", "wheel_imu", "--drop", "rgb"], "--drop needs --mode fused"),
+                          (["--drop", "rgb", "depth"], "fused is wheel_imu"),
+                          (["--drop", "imu"], "invalid choice")):
+        with pytest.raises(SystemExit) as exc:
+            main(argv + ["--out", str(tmp_path / "x")])
+        assert exc.value.code == 2
+        assert message in capsys.readouterr().err
