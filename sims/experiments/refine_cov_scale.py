@@ -13,7 +13,9 @@ each by the loop's consistency (`sims.experiments.consistency`): the share of st
 episode-averaged NEES lies inside its chi-square 95 % band. The chosen factor is the one with the
 largest share; a tie goes to the mean NEES closest to 3. It goes to
 `sims.localization.refined.LOOP_COV_SCALE` (that constant's comment names the run); fit it on
-train-split episodes and check it on val (`python -m sims.experiments.consistency`).
+train-split episodes and check it on val (`python -m sims.experiments.consistency`). With
+`--drop rgb` the same localizer never gets RGB, so every alignment is depth alone: the figures
+then say which factor the depth-only mode would want (the loop has one factor for every mode).
 
 Prints one line per factor (success, NEES mean / median, band inside / above / below, within
 2 sigma x / y / yaw) and the choice; writes OUT (JSON).
@@ -45,13 +47,14 @@ def best_scale(rows: Sequence[dict[str, Any]]) -> float:
 
 def score_scale(args: argparse.Namespace, scale: float) -> dict[str, Any]:
     """The consistency figures of the default localizer with the refinement's variance factors
-    times `scale`, over the episodes `args` names."""
+    times `scale`, over the episodes `args` names (without the modalities of `args.drop`)."""
     from sims.experiments.consistency import consistency, start_frame_errors
+    from sims.experiments.faults import Faults, Modality
     from sims.localization import LocalizationMode, LocalizerSpec
 
     spec = LocalizerSpec(LocalizationMode.FUSED, checkpoint=args.checkpoint, refine=True, accel=True,
                          refine_background=True, refine_travel=True, refine_cov_scale=scale)
-    results = run_fit_episodes(args, spec)
+    results = run_fit_episodes(args, spec, Faults(drop=frozenset(Modality(m) for m in args.drop)))
     report = consistency([(start_frame_errors(r.start, r.true_path, r.est_path), r.est_cov) for r in results])
     return {"scale": scale, "success": sum(r.metrics.success for r in results) / len(results),
             **{k: report[k] for k in ("episodes", "steps", "nees_mean", "nees_median", "band_inside",
@@ -66,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_fit_args(ap, episodes=40)
     ap.add_argument("--scales", type=float, nargs="+", default=list(DEFAULT_SCALES), metavar="C",
                     help="candidate factors, each > 0 (default " + " ".join(map(str, DEFAULT_SCALES)) + ")")
+    ap.add_argument("--drop", nargs="+", default=[], choices=["rgb"],
+                    help="modalities localization never gets: rgb leaves the depth-only alignments "
+                         "(with depth dropped the default aligns nothing; default: none)")
     return ap
 
 
@@ -75,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     bad = [c for c in args.scales if not (math.isfinite(c) and c > 0)]
     if bad:
         ap.error(f"--scales: each factor must be a finite number > 0, got {bad[0]}")
-    print(f"{args.episodes} {args.split} episodes (seed {args.seed}) of fused+refine+accel+bg+travel per factor; "
+    name = "fused+refine+accel+bg+travel" + "".join(f" - {m}" for m in args.drop)
+    print(f"{args.episodes} {args.split} episodes (seed {args.seed}) of {name} per factor; "
           "averaged NEES inside / above / below its 95 % band (share of steps), within 2 sigma x / y / yaw")
     rows = []
     for scale in args.scales:
@@ -87,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     chosen = best_scale(rows)
     print(f"chosen factor: {chosen:g}")
     write_report(args.out, {"split": args.split, "seed": args.seed, "episodes": args.episodes,
-                            "localization": "fused+refine+accel+bg+travel", "rows": rows, "chosen": chosen})
+                            "localization": name, "drop": sorted(args.drop), "rows": rows, "chosen": chosen})
     return 0
 
 

@@ -88,3 +88,22 @@ def test_cli_scores_each_factor_on_a_short_episode(tmp_path, capsys):
     assert rep["chosen"] == best_scale(rep["rows"])
     text = capsys.readouterr().out
     assert "factor 0.5:" in text and "chosen factor:" in text
+
+
+def test_cli_drop_rgb_scores_the_depth_only_alignments(tmp_path, capsys):
+    pytest.importorskip("cv2")
+    import json
+
+    out = tmp_path / "scale.json"
+    argv = ["--episodes", "1", "--max-steps", "6", "--scales", "0.5"]
+    assert main(argv + ["--out", str(tmp_path / "all.json")]) == 0
+    assert main(argv + ["--drop", "rgb", "--out", str(out)]) == 0
+    full, rep = (json.loads(p.read_text()) for p in (tmp_path / "all.json", out))
+    assert (full["localization"], full["drop"]) == ("fused+refine+accel+bg+travel", [])
+    assert (rep["localization"], rep["drop"]) == ("fused+refine+accel+bg+travel - rgb", ["rgb"])
+    # Same episode, depth-only alignments: the errors, hence the NEES, differ.
+    assert rep["rows"][0]["nees_mean"] != full["rows"][0]["nees_mean"]
+    assert "of fused+refine+accel+bg+travel - rgb per factor" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        main(["--drop", "depth"])
+    assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err
