@@ -8,7 +8,7 @@
 # command resumes; the consistency runs rewrite their folders.
 #   bash results/release_cov_scale/run.sh [PART...]   # parts: consistency loop test experiments
 #                                                     # consistency_table loop_rest test_rest
-#                                                     # (default: the first five)
+#                                                     # consistency_drop (default: the first five)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PY=${PYTHON:-python}
@@ -27,6 +27,13 @@ for part in "${parts[@]}"; do
         --out results/release_cov_scale/consistency_val
       "$PY" -m sims.experiments.consistency "${DEFAULT_FLAGS[@]}" --split test --seed 1 --workers "$WORKERS" \
         --out results/release_cov_scale/consistency_test ;;
+    consistency_drop)  # the same with one modality dropped (depth alone; RGB alone, with the compass)
+      for m in rgb depth; do
+        "$PY" -m sims.experiments.consistency "${DEFAULT_FLAGS[@]}" --drop $m --workers "$WORKERS" \
+          --out results/release_cov_scale/consistency_val_drop_$m
+        "$PY" -m sims.experiments.consistency "${DEFAULT_FLAGS[@]}" --drop $m --split test --seed 1 \
+          --workers "$WORKERS" --out results/release_cov_scale/consistency_test_drop_$m
+      done ;;
     loop)  # the default localizer, RGB dropped, and the refined rows the README quotes
       rows results/loop_refine --episodes 100 --noinv-checkpoint none -- \
         "fused+refine+accel+bg+travel (inv)" "fused+refine+accel+bg+travel (inv) - rgb" \
@@ -44,7 +51,8 @@ for part in "${parts[@]}"; do
       bash results/regenerate.sh loop_refine ;;
     test_rest)
       bash results/regenerate.sh test_split ;;
-    *) echo "unknown part: $part (consistency loop test experiments consistency_table loop_rest test_rest)" >&2
+    *) echo "unknown part: $part (consistency loop test experiments consistency_table loop_rest test_rest" \
+            "consistency_drop)" >&2
        exit 2 ;;
   esac
 done

@@ -32,6 +32,10 @@ CONSISTENCY = [
     ("val 30", HERE / "consistency_val",
      "results/release_s4pp/consistency_fused_refine_accel_bg_travel/consistency.json"),
     ("test 30", HERE / "consistency_test", None),
+    ("val 30, RGB dropped", HERE / "consistency_val_drop_rgb", None),
+    ("test 30, RGB dropped", HERE / "consistency_test_drop_rgb", None),
+    ("val 30, depth dropped", HERE / "consistency_val_drop_depth", None),
+    ("test 30, depth dropped", HERE / "consistency_test_drop_depth", None),
 ]
 
 
