@@ -71,6 +71,13 @@ def imu_features(gyro: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
     return out.astype(np.float32)
 
 
+def _open_shard(h5py, path: Path):
+    try:
+        return h5py.File(path, "r")
+    except OSError as e:
+        raise ValueError(f"data: cannot open shard {path}: {e}") from None
+
+
 def _get(f, name: str):
     for alias in _ALIASES.get(name, (name,)):
         if alias in f:
@@ -132,53 +139,62 @@ class VODataset:
     @classmethod
     def load(cls, roots: str | os.PathLike | Iterable[str | os.PathLike], width: int, height: int,
              chunk: int = 512, progress: bool = False, limit: int | None = None) -> VODataset:
-        """Read one or more collection directories (or shard files) at `width` x `height`."""
+        """Read one or more collection directories (or shard files) at `width` x `height`.
+
+        The frames go straight into arrays allocated once for the whole collection (a first pass
+        reads each shard's length), so the peak memory is the collection's size, not twice it."""
         import h5py
 
         if isinstance(roots, (str, os.PathLike)):
             roots = [roots]
         paths = [p for r in roots for p in find_shards(r)]
-        parts: dict[str, list[np.ndarray]] = {k: [] for k in cls.KEYS}
+        counts: list[tuple[Path, int]] = []
         total = 0
+        for path in paths:
+            if limit is not None and total >= limit:
+                break
+            with _open_shard(h5py, path) as f:
+                try:
+                    n = int(f["action"].shape[0])
+                except KeyError as e:
+                    raise ValueError(f"data: shard {path} lacks dataset {e}") from None
+            n = n if limit is None else min(n, limit - total)
+            counts.append((path, n))
+            total += n
+        frames = {key: np.empty((total, height, width, 3), np.uint8) for key in ("rgb_t", "rgb_t1")}
+        frames.update({key: np.empty((total, height, width), np.uint16) for key in ("depth_t", "depth_t1")})
+        labels: dict[str, list[np.ndarray]] = {}
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=len(paths), desc="loading shards", unit="shard")
-        for path in paths:
-            try:
-                f = h5py.File(path, "r")
-            except OSError as e:
-                raise ValueError(f"data: cannot open shard {path}: {e}") from None
-            with f:
+            bar = tqdm(total=len(counts), desc="loading shards", unit="shard")
+        at = 0
+        for path, n in counts:
+            with _open_shard(h5py, path) as f:
                 try:
-                    n = int(f["action"].shape[0])
                     k = int(_get(f, "imu_gyro_z").shape[1])
                     dt = float(f.attrs.get("imu_dt", 1.0 / max(k, 1)))
-                    if limit is not None:
-                        n = min(n, limit - total)
                     for s in range(0, n, chunk):
                         e = min(n, s + chunk)
                         for key in ("rgb_t", "rgb_t1"):
                             x = torch.from_numpy(f[key][s:e]).permute(0, 3, 1, 2).float()
                             x = resize_rgb(x, height, width)
-                            parts[key].append(x.round().clamp(0, 255).to(torch.uint8)
-                                              .permute(0, 2, 3, 1).numpy())
+                            frames[key][at + s:at + e] = (x.round().clamp(0, 255).to(torch.uint8)
+                                                          .permute(0, 2, 3, 1).numpy())
                         for key in ("depth_t", "depth_t1"):
                             x = torch.from_numpy(f[key][s:e].astype(np.int32))[:, None]
-                            parts[key].append(resize_depth(x.float(), height, width)[:, 0]
-                                              .numpy().astype(np.uint16))
+                            frames[key][at + s:at + e] = (resize_depth(x.float(), height, width)[:, 0]
+                                                          .numpy().astype(np.uint16))
                     for key, value in read_labels(f, n, dt).items():
-                        parts[key].append(value)
+                        labels.setdefault(key, []).append(value)
                 except KeyError as e:
                     raise ValueError(f"data: shard {path} lacks dataset {e}") from None
-            total += n
+            at += n
             if bar is not None:
                 bar.update(1)
-            if limit is not None and total >= limit:
-                break
         if bar is not None:
             bar.close()
-        arrays = {k: np.concatenate(v, 0) for k, v in parts.items()}
+        arrays = {**frames, **{k: np.concatenate(v, 0) for k, v in labels.items()}}
         return cls(arrays, source=", ".join(os.fspath(r) for r in roots))
 
     def __len__(self) -> int:
