@@ -73,19 +73,20 @@ def build_parser() -> argparse.ArgumentParser:
                     help="fused: extra covariance on each refined step (sims.localization.refined."
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
-                         "far off), none keeps the pair-level covariance. Default auto, which is none. With "
-                         "the accelerometer, 30 val episodes without floors: averaged NEES in its band on 91 %% "
-                         "of steps in the background with the wheels' travel (the default; 77 %% without "
-                         "the travel, below the band on the rest: conservative) and 73 %% inline "
-                         "(90 %% of the steps at which two or more episodes run; one stuck episode carries "
-                         "the rest), each axis within 2 sigma on >= 89 %%; the depth-fit floors: 85 %% "
-                         "inline, NEES 2.24, S 0.99 either way on 100 (results/consistency, "
-                         "results/loop_refine). Without the accelerometer they cost S 0.99 -> 0.92")
+                         "far off), none keeps the pair-level covariance (times the loop's factor, "
+                         "sims.localization.refined.LOOP_COV_SCALE). Default auto, which is none. With the "
+                         "accelerometer, 30 val episodes without floors: averaged NEES in its band on 87 %% of "
+                         "steps in the background with the wheels' travel (the default; 73 %% without the "
+                         "travel) and 78 %% inline; inline with the floors 84 %% (16 %% below the band: "
+                         "conservative), with the depth-fit floors 97 %%; S 1.00 on 100 val episodes inline "
+                         "with or without the depth-fit floors. Without the accelerometer the inline "
+                         "refinement is overconfident (20 %% in the band), the floors 89 %%, the depth-fit "
+                         "floors 85 %% at S 0.99 -> 0.96 (results/consistency, results/loop_refine)")
     ap.add_argument("--refine-rgb-only", action="store_true",
                     help="fused: also align frame pairs without depth (depth dropped or failed) "
                          "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
                          "as it is (100 val episodes with depth dropped, with the accelerometer and no compass: S "
-                         "0.81 without the alignment, 0.69 with it; results/loop_refine)")
+                         "0.84 without the alignment, 0.78 with it; results/loop_refine)")
     ap.add_argument("--refine-depth-start", action="store_true",
                     help="fused: start each RGB-D alignment from the VOT on depth alone (about 3 ms a step "
                          "less; where the alignment fails its check the VOT runs again on both "
@@ -102,11 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
             on_help="fused: give the alignment of each FORWARD step without a collision the length of "
                     "the translation the wheels measured, which passes a correction the VOT's start is "
                     "too far from and picks among a striped wall's sideways aliases (the default with "
-                    "the refinement: test pairs FORWARD 0.23 cm against 0.28; in the background, 30 val "
-                    "episodes, averaged NEES in its band on 91 %% of steps against 77 %%, 2 sigma "
-                    "0.96 / 0.97 / 0.98; S 0.99 on 100 val episodes either way, 1.00 against 0.98 with RGB "
-                    "dropped on 50 test episodes; results/consistency, results/loop_refine, "
-                    "results/test_split)",
+                    "the refinement: test pairs FORWARD 0.21 cm against 0.26, mean of dx, dy; in the "
+                    "background, 30 val episodes, averaged NEES in its band on 87 %% of steps against "
+                    "73 %%, 2 sigma 0.96 / 1.00 / 0.97; S 1.00 against 0.99 on 100 val episodes, 1.00 "
+                    "either way with RGB dropped; results/refine, results/consistency, "
+                    "results/loop_refine)",
             off_help="fused: align without the wheels' travel (the experiment table's rows without +travel)")
     ap.add_argument("--compass", choices=[u.value for u in CompassUse], default=CompassUse.NO_DEPTH.value,
                     help="fused with the refinement: when to fuse the Manhattan-world compass (vo_model.manhattan), "
@@ -117,8 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
             on_help="wheel_imu and fused: fuse the accelerometer, with a zero-velocity update at "
                     "every action boundary (the default, with the base's calibrated scale prior: S "
                     "0.22 -> 0.75 for wheel_imu and 0.80 -> 0.90 for fused --no-refine on the 100 val "
-                    "episodes; fused with the refinement 0.99 either way, goal error 0.08 -> 0.05 m, "
-                    "inline; the other modes ignore it)",
+                    "episodes; fused with the refinement, inline, 0.99 -> 1.00, goal error 0.08 -> 0.04 m; "
+                    "the other modes ignore it)",
             off_help="wheel_imu and fused: gyro and wheels only (the paper's rows)")
     ap.add_argument("--checkpoint", default=None, metavar="PATH",
                     help="VOT checkpoint for vo and fused (default: the one shipped in vo_model/weights)")
