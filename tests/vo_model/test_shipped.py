@@ -36,14 +36,15 @@ def test_every_shipped_checkpoint_is_small_and_has_what_its_name_says():
         # Every checkpoint has its first release, a 2-epoch fine-tune on 60 000 pairs and 5 epochs
         # of batch 64 over the same 150 000 pairs (vo_train_s3), each started from the previous
         # release of the same name with only the turns mirrored. The pair of the modality-drop
-        # experiment had one more sitting, recorded here: 2 epochs over 200 000 new pairs
-        # (vo_train_s4), the turns mirrored about the renderer's principal point.
+        # experiment had two more sittings, the last recorded here: 2 epochs over 200 000 new pairs
+        # (vo_train_s5, after the same over vo_train_s4), the turns mirrored about the renderer's
+        # principal point.
         train = meta["metadata"]["train_config"]
         assert meta["metadata"]["init"] == name
         assert train["mirror"] == "turns"
         if name in ("vot_tiny", "vot_tiny_noinv"):
             assert meta["metadata"]["train_state"]["global_step"] == 6250
-            assert meta["metadata"]["data"] == ["vo_train_s4"]
+            assert meta["metadata"]["data"] == ["vo_train_s5"]
             assert train["mirror_axis"] == "principal_point"
             both_always = train["modality_probs"] == {"rgb+depth": 1.0}
             assert both_always == (name == "vot_tiny_noinv")
