@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import torch
 
-from .data import _get, find_shards, read_labels, target_stats
+from .data import _get, _open_shard, find_shards, read_labels, target_stats
 from .imageops import resize_depth, resize_rgb
 
 __all__ = ["ShardDataset"]
@@ -46,10 +46,7 @@ class ShardDataset:
         for path in (p for r in roots for p in find_shards(r)):
             if limit is not None and total >= limit:
                 break
-            try:
-                f = h5py.File(path, "r")
-            except OSError as e:
-                raise ValueError(f"data: cannot open shard {path}: {e}") from None
+            f = _open_shard(h5py, path)
             try:
                 n = int(f["action"].shape[0])
                 if limit is not None:

@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
                          "far off), none keeps the pair-level covariance (times the loop's factor, "
-                         "sims.localization.refined.LOOP_COV_SCALE). Default auto, which is none. With the "
+                         "sims.localization.refined.LOOP_COV_SCALE, per alignment mode). Default auto, which is none. With the "
                          "accelerometer, 30 val episodes without floors: averaged NEES in its band on 87 %% of "
                          "steps in the background with the wheels' travel (the default; 73 %% without the "
                          "travel) and 78 %% inline; inline with the floors 84 %% (16 %% below the band: "

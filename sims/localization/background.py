@@ -29,7 +29,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from sims.localization.refined import (RefinedStep, RefineFloors, StepRefiner, check_cov_scale, loop_params,
+from sims.localization.refined import (RefinedStep, RefineFloors, StepRefiner, check_cov_scale, refiner_params,
                                       refines_pair)
 from sims.world.types import CameraIntrinsics, Observation, StepResult
 
@@ -50,11 +50,15 @@ class BackgroundRefiner:
     background = True
 
     def __init__(self, camera: CameraIntrinsics, params: Any | None = None,
-                 floors: RefineFloors | bool = RefineFloors.NONE, rgb_only: bool = False) -> None:
+                 floors: RefineFloors | bool = RefineFloors.NONE, rgb_only: bool = False,
+                 cov_scale: float | None = None) -> None:
         if not isinstance(rgb_only, bool):
             raise TypeError(f"rgb_only must be a bool, got {rgb_only!r}")
         self.floors = RefineFloors.of(floors)
         self.rgb_only = rgb_only
+        if params is not None or cov_scale is not None:
+            params = refiner_params(params, self.floors, cov_scale)
+        # None: the child builds the default `loop_params` itself.
         self._init = (camera, params, self.floors, rgb_only)
         self._proc: subprocess.Popen | None = None
         self._out: BinaryIO | None = None
@@ -175,8 +179,7 @@ def cached_background_refiner(camera: CameraIntrinsics, floors: RefineFloors | b
     key = (camera, RefineFloors.of(floors), rgb_only, cov_scale)
     ref = _CACHE.get(key)
     if ref is None:
-        params = None if cov_scale is None else loop_params(floors=floors, cov_scale=cov_scale)
-        ref = _CACHE[key] = BackgroundRefiner(camera, params, floors=floors, rgb_only=rgb_only)
+        ref = _CACHE[key] = BackgroundRefiner(camera, floors=floors, rgb_only=rgb_only, cov_scale=cov_scale)
     ref.discard()
     return ref
 

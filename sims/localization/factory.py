@@ -18,7 +18,7 @@ from fusion import EstimatorConfig
 from sims.localization.base import LocalizationMode, Localizer
 from sims.localization.compass import CompassUse
 from sims.localization.reference import BlindLocalizer, OracleLocalizer
-from sims.localization.refined import RefineFloors, StepRefiner, check_cov_scale, loop_params
+from sims.localization.refined import RefineFloors, StepRefiner, check_cov_scale
 from sims.localization.vo import FusedLocalizer, VoFrontEnd, VoLocalizer
 from sims.localization.wheel_imu import ACCEL_CALIBRATION, WheelImuLocalizer, estimator_config_for
 from sims.world.config import WheelConfig
@@ -65,7 +65,7 @@ class LocalizerSpec:
     alignment of a FORWARD step without a collision gets the length of the translation the wheels
     measured (`refine_travel`; `sims.localization.refined.wheel_travel`, `vo_model.refine`'s
     travel check), and the variance factor on the refinement's pair-level calibration in the loop
-    (`refine_cov_scale`, a number > 0; None: `sims.localization.refined.LOOP_COV_SCALE`, what
+    (`refine_cov_scale`, a number > 0 for every alignment mode; None: `sims.localization.refined.LOOP_COV_SCALE`, a factor per mode, what
     `sims.experiments.refine_cov_scale` fits)."""
 
     mode: LocalizationMode
@@ -187,9 +187,8 @@ def _refiner(spec: LocalizerSpec, camera: Any) -> Any:
 
         return cached_background_refiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only,
                                          cov_scale=spec.refine_cov_scale)
-    params = None if spec.refine_cov_scale is None else loop_params(floors=spec.refine_floors,
-                                                                   cov_scale=spec.refine_cov_scale)
-    return StepRefiner(camera, params, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only)
+    return StepRefiner(camera, floors=spec.refine_floors, rgb_only=spec.refine_rgb_only,
+                       cov_scale=spec.refine_cov_scale)
 
 
 def _compass(camera: Any) -> Any:

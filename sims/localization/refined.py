@@ -20,7 +20,8 @@ from sims.world.config import WheelConfig
 from sims.world.types import Action, CameraIntrinsics, Observation, StepResult
 
 __all__ = ["LOOP_COV_FLOORS", "LOOP_COV_SCALE", "DEPTH_FIT_FLOORS", "LOOP_SIZE", "RefineFloors", "RefinedStep", "StepRefiner",
-           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refines_pair", "step_floors", "wheel_travel"]
+           "depth_at_floor", "integrated_gyro_yaw", "loop_params", "refiner_params", "refines_pair", "step_floors",
+           "wheel_travel"]
 
 # Alignment size in the navigation loop: half the camera's 341x192. It costs a quarter of the
 # native size's time for a little accuracy (vo_model/weights/MODEL_CARD.md, the refinement rows).
@@ -43,7 +44,7 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 }
 
 
-# Variance factor (dimensionless, every mode and axis) on the pair-level calibration of
+# Variance factor (dimensionless, every axis) per alignment mode on the pair-level calibration of
 # vo_model.refine in the loop. That calibration puts 95 % of a collected pair's errors within
 # 2 sigma, but the errors are heavy-tailed (in the loop the median squared error of a refined
 # step is 3-7 % of its claimed variance), so over an episode, where the variances add, the fused
@@ -52,8 +53,10 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 # averaged NEES inside its band on the most steps: 40 train episodes (seed 1), 84 % at 0.3
 # against 3 % at 1.0, by `python -m sims.experiments.refine_cov_scale` (results/refine_cov_scale/).
 # Checked on 30 val episodes: 87 % in the band, NEES 2.37; 30 test episodes (seed 1): 83 %, 2.52.
-# LOOP_COV_FLOORS (opt-in) were fitted before it, at a factor of 1.
-LOOP_COV_SCALE = 0.3
+# LOOP_COV_FLOORS (opt-in) were fitted before it, at a factor of 1. "depth" (RGB dropped: every
+# alignment is depth alone) is fitted the same way with `--drop rgb`; "rgb" (photometric, opt-in:
+# `refines_pair`) keeps the RGB-D factor, unfitted.
+LOOP_COV_SCALE: dict[str, float] = {"rgbd": 0.3, "depth": 0.3, "rgb": 0.3}
 
 
 # The same fit split by `depth_at_floor`: per depth-using mode, (floors of the results whose depth
@@ -123,8 +126,9 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
                 iterations: tuple[int, ...] | None = None, cov_scale: float | None = None) -> Any:
     """The `vo_model.refine.RefineParams` of the loop: alignment at `size` with OpenCV's
     `iterations` per pyramid level (finest first; None: the pair-level default 20/10/5), and the
-    pair-level covariance calibration with its variance factors multiplied by `cov_scale` (None:
-    `LOOP_COV_SCALE`; 1.0: the pair-level calibration as it is), with `LOOP_COV_FLOORS` added to
+    pair-level covariance calibration with its variance factors multiplied by `cov_scale` (one
+    factor for every mode; None: `LOOP_COV_SCALE`, a factor per mode; 1.0: the pair-level
+    calibration as it is), with `LOOP_COV_FLOORS` added to
     its floors when `floors` is GLOBAL (or True). DEPTH_FIT floors depend on each result and are
     added by `StepRefiner`.
 
@@ -135,15 +139,27 @@ def loop_params(size: tuple[int, int] | None = LOOP_SIZE, floors: bool | RefineF
     from vo_model.refine import DEFAULT_COV_CALIBRATION, RefineParams
 
     factor = check_cov_scale(cov_scale)
-    factor = LOOP_COV_SCALE if factor is None else factor
     calibration = {}
     glob = RefineFloors.of(floors) is RefineFloors.GLOBAL
     for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
+        factor = LOOP_COV_SCALE[mode] if cov_scale is None else factor
         extra = LOOP_COV_FLOORS.get(mode, (0.0, 0.0, 0.0)) if glob else (0.0, 0.0, 0.0)
         calibration[mode] = (tuple(factor * float(c) for c in scale),
                              tuple(float(np.hypot(a, b)) for a, b in zip(floor, extra)))
     extra = {} if iterations is None else {"iterations": tuple(iterations)}
     return RefineParams(size=size, cov_calibration=calibration, **extra)
+
+
+def refiner_params(params: Any | None, floors: RefineFloors | bool, cov_scale: float | None) -> Any:
+    """The `RefineParams` a refiner built with these arguments uses: `params` as given, else
+    `loop_params(floors=floors, cov_scale=cov_scale)`. A ValueError when both `params` and
+    `cov_scale` are given (the factor would be silently ignored)."""
+    cov_scale = check_cov_scale(cov_scale)
+    if params is not None:
+        if cov_scale is not None:
+            raise ValueError("params and cov_scale: give one of them (params carries its own calibration)")
+        return params
+    return loop_params(floors=floors, cov_scale=cov_scale)
 
 
 def refines_pair(modalities: tuple[str, ...], rgb_only: bool = False) -> bool:
@@ -210,11 +226,14 @@ class StepRefiner:
     covariance carries (`RefineFloors` or a bool; GLOBAL goes into the calibration of
     `loop_params`, DEPTH_FIT adds each result's `step_floors` in quadrature); `rgb_only`: also
     align pairs without depth (photometric alignment on the floor-plane prior; off by default,
-    see `applies`); `params`: a `vo_model.refine.RefineParams` to use instead of
-    `loop_params(floors=floors)`. Needs OpenCV (in the `sim` and `refine` extras)."""
+    see `applies`); `cov_scale`: the loop's variance factor on every mode (`loop_params`; None:
+    `LOOP_COV_SCALE`'s factor per mode); `params`: a `vo_model.refine.RefineParams` to use instead
+    of `loop_params(floors=floors, cov_scale=cov_scale)`. Needs OpenCV (in the `sim` and `refine`
+    extras)."""
 
     def __init__(self, camera: CameraIntrinsics, params: Any | None = None,
-                 floors: RefineFloors | bool = RefineFloors.NONE, rgb_only: bool = False) -> None:
+                 floors: RefineFloors | bool = RefineFloors.NONE, rgb_only: bool = False,
+                 cov_scale: float | None = None) -> None:
         from vo_model.refine import RGBDRefiner, require_cv2
 
         if not isinstance(rgb_only, bool):
@@ -222,7 +241,7 @@ class StepRefiner:
         require_cv2().setNumThreads(1)  # one episode per process; workers scale across cores
         self.floors = RefineFloors.of(floors)
         self.rgb_only = rgb_only
-        self._refiner = RGBDRefiner(camera, params if params is not None else loop_params(floors=self.floors))
+        self._refiner = RGBDRefiner(camera, refiner_params(params, self.floors, cov_scale))
         self.attempts = 0
         self.accepted = 0
 

@@ -13,15 +13,18 @@ from sims.localization.refined import LOOP_COV_SCALE, check_cov_scale, loop_para
 def test_loop_params_multiply_the_pair_level_factors_and_keep_the_floors():
     from vo_model.refine import DEFAULT_COV_CALIBRATION
 
-    for factor, expect in ((None, LOOP_COV_SCALE), (0.25, 0.25), (1.0, 1.0), (2, 2.0)):
+    for factor in (None, 0.25, 1.0, 2):
         cal = loop_params(cov_scale=factor).cov_calibration
         for mode, (scale, floor) in DEFAULT_COV_CALIBRATION.items():
+            expect = LOOP_COV_SCALE[mode] if factor is None else float(factor)
             np.testing.assert_allclose(cal[mode][0], np.asarray(scale) * expect, rtol=1e-12)
             assert cal[mode][1] == tuple(floor)
     # rgbd's x factor, by hand: 20.1 on collected pairs, 20.1 * 0.25 in a loop run at 0.25
     assert loop_params(cov_scale=0.25).cov_calibration["rgbd"][0][0] == pytest.approx(
         0.25 * DEFAULT_COV_CALIBRATION["rgbd"][0][0])
-    assert 0.0 < LOOP_COV_SCALE <= 1.0  # the loop's covariance is never wider than the pair-level one
+    assert set(LOOP_COV_SCALE) == set(DEFAULT_COV_CALIBRATION)  # a factor for every alignment mode
+    # the loop's covariance is never wider than the pair-level one
+    assert all(0.0 < c <= 1.0 for c in LOOP_COV_SCALE.values())
 
 
 def test_a_refiner_gets_the_variance_factor_its_spec_names():
@@ -36,7 +39,9 @@ def test_a_refiner_gets_the_variance_factor_its_spec_names():
     step = _refiner(LocalizerSpec(LocalizationMode.FUSED, refine_cov_scale=0.4), cam)
     np.testing.assert_allclose(step._refiner.params.cov_calibration["rgbd"][0], 0.4 * np.asarray(base))
     default = _refiner(LocalizerSpec(LocalizationMode.FUSED), cam)
-    np.testing.assert_allclose(default._refiner.params.cov_calibration["rgbd"][0], LOOP_COV_SCALE * np.asarray(base))
+    for mode in ("rgbd", "depth"):
+        np.testing.assert_allclose(default._refiner.params.cov_calibration[mode][0],
+                                   LOOP_COV_SCALE[mode] * np.asarray(loop_params(cov_scale=1.0).cov_calibration[mode][0]))
     bg = cached_background_refiner(cam, cov_scale=0.4)
     np.testing.assert_allclose(bg._init[1].cov_calibration["rgbd"][0], 0.4 * np.asarray(base))
     assert cached_background_refiner(cam)._init[1] is None  # the child builds loop_params() itself
@@ -107,3 +112,24 @@ def test_cli_drop_rgb_scores_the_depth_only_alignments(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["--drop", "depth"])
     assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err
+
+
+def test_a_refiner_takes_params_or_a_factor_not_both():
+    pytest.importorskip("cv2")
+    from sims.localization.background import BackgroundRefiner
+    from sims.localization.refined import StepRefiner, refiner_params
+    from sims.world.types import CameraIntrinsics
+
+    cam = CameraIntrinsics(width=341, height=192, fx=200.0, fy=200.0, cx=170.5, cy=96.0, mount_height=0.88,
+                           near=0.1, far=10.0)
+    params = loop_params(cov_scale=0.5)
+    assert refiner_params(params, False, None) is params
+    with pytest.raises(ValueError, match="params and cov_scale"):
+        StepRefiner(cam, params, cov_scale=0.5)
+    with pytest.raises(ValueError, match="params and cov_scale"):
+        BackgroundRefiner(cam, params, cov_scale=0.5)
+    with pytest.raises(ValueError, match="cov_scale must be"):
+        StepRefiner(cam, cov_scale=-1.0)
+    # depth's x factor at 0.5: half the pair-level one
+    got = StepRefiner(cam, cov_scale=0.5)._refiner.params.cov_calibration["depth"][0][0]
+    assert got == pytest.approx(0.5 * loop_params(cov_scale=1.0).cov_calibration["depth"][0][0])
