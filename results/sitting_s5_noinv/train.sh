@@ -23,7 +23,10 @@ elif [ -f $here/state/last.safetensors ]; then
     cp $here/vot_tiny_noinv_s5.json $out/best.json
   fi
 fi
-python -m vo_model.train --init vo_model/weights/vot_tiny_noinv --data data/vo_train_s5 --val-data data/vo_val \
+# The start is results/sitting_s4pp_noinv/vot_tiny_noinv_s4pp, byte for byte the vot_tiny_noinv this
+# sitting started from (vo_model/weights/vot_tiny_noinv has been this sitting's result since its
+# release; a checkpoint trained again from here records init vot_tiny_noinv_s4pp).
+python -m vo_model.train --init results/sitting_s4pp_noinv/vot_tiny_noinv_s4pp --data data/vo_train_s5 --val-data data/vo_val \
     --out $out --epochs 2 --batch-size 64 --lr 1e-4 --time-budget "${1:-85}" --threads 2 --seed 5 \
     --mirror turns --mirror-axis principal_point --modality-probs rgb+depth:1 "${resume[@]}"
 mkdir -p $here/state && cp $out/last.safetensors $out/last.json $out/log.csv $here/state/
