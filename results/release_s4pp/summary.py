@@ -8,12 +8,12 @@ planner-and-axis records where they exist, else the table's own record as the re
 from __future__ import annotations
 
 import argparse
-import functools
-import json
-import subprocess
+import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from release_tables import print_rows  # noqa: E402
+
 # (label, table folder, row, where the row's before-record is: a folder at REV)
 ROWS = [
     ("val 100", "loop_refine", "fused+refine+accel+bg+travel (inv)", "release_axis_planner/val"),
@@ -37,32 +37,11 @@ ROWS = [
 ]
 
 
-def _rows(table: dict) -> dict[str, dict]:
-    return {r["row"]: r for r in table["rows"]}
-
-
-@functools.lru_cache(maxsize=None)
-def _table_at(rev: str, folder: str) -> dict[str, dict]:
-    """The rows of results/FOLDER/table.json as commit `rev` has it."""
-    text = subprocess.check_output(["git", "show", f"{rev}:results/{folder}/table.json"], cwd=ROOT)
-    return _rows(json.loads(text))
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--before", default="bcccb6b", help="the commit before the release (default %(default)s)")
     args = ap.parse_args()
-    print("| split | row | S | SPL | SoftSPL | d_g m | ATE m | goal err m | before the release: S / SPL / goal err |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
-    for label, folder, row, before in ROWS:
-        now = json.loads((ROOT / "results" / folder / "table.json").read_text())
-        r = _rows(now).get(row)
-        if r is None or row in now.get("stale", {}) or not r.get("complete", False):
-            continue  # not run again (yet) at this release
-        b = _table_at(args.before, before).get(row)
-        was = "—" if b is None else f"{b['success']:.3f} / {b['spl']:.3f} / {b['goal_error']:.2f}"
-        print(f"| {label} | {row} | {r['success']:.3f} | {r['spl']:.3f} | {r['soft_spl']:.3f} | "
-              f"{r['distance_to_goal']:.2f} | {r['ate']:.2f} | {r['goal_error']:.2f} | {was} |")
+    print_rows(ROWS, args.before, "before the release")
     return 0
 
 
