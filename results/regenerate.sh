@@ -88,15 +88,15 @@ REFINE_TEST_DATA=${REFINE_TEST_DATA:-data/vo_test_341x192}
 # (marked MEASURED) against its evaluations.
 # ---------------------------------------------------------------------------------------------
 NOTES_vot_tiny=(
-  "lineage: the first release (7 epochs, 4 375 steps of batch 64, lr 2e-4, 70.3 min on one thread, 40 000 train pairs, every action mirrored: python -m vo_model.train --data data/vo_train --val-data data/vo_val --out runs/vot_tiny --config tiny --mirror all --epochs 7 --batch-size 64 --lr 2e-4 --time-budget 75 --seed 0), a 2-epoch fine-tune on 60 000 new pairs (vo_train_s2, 1 874 steps, lr 1e-4, 28.2 min on one thread, only the turns mirrored), 5 epochs on 150 000 new pairs (vo_train_s3, 11 715 steps, 83 min on both cores, results/long_ft), then the sitting above: 450 000 pairs and about 4.5 hours of CPU in all"
-  "data of the last sitting: python -m sims.collect --split train --seed 4 --samples 200000 --size 80x40 --workers 2 --compression lzf (200 000 new pairs from train scenes, vo_train_s4); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
-  "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny --data data/vo_train_s4 --val-data data/vo_val --out runs/vot_tiny_s4pp --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 85 --threads 2 --seed 4 --mirror turns --mirror-axis principal_point (both cores, 85 min; results/sitting_s4pp)"
+  "lineage: the first release (7 epochs, 4 375 steps of batch 64, lr 2e-4, 70.3 min on one thread, 40 000 train pairs, every action mirrored: python -m vo_model.train --data data/vo_train --val-data data/vo_val --out runs/vot_tiny --config tiny --mirror all --epochs 7 --batch-size 64 --lr 2e-4 --time-budget 75 --seed 0), a 2-epoch fine-tune on 60 000 new pairs (vo_train_s2, 1 874 steps, lr 1e-4, 28.2 min on one thread, only the turns mirrored), 5 epochs on 150 000 new pairs (vo_train_s3, 11 715 steps, 83 min on both cores, results/long_ft), 2 epochs on 200 000 new pairs (vo_train_s4, 6 250 steps, 85 min on both cores, results/sitting_s4pp), then the sitting above: 650 000 pairs and about 5.3 hours of CPU in all"
+  "data of the last sitting: python -m sims.collect --split train --seed 5 --samples 200000 --size 80x40 --workers 2 --compression lzf (200 000 new pairs from train scenes, vo_train_s5); validation and evaluation: the 4 000 val pairs (--split val --samples 4000)"
+  "command of the last sitting: python -m vo_model.train --init results/sitting_s4pp/vot_tiny_s4pp --data data/vo_train_s5 --val-data data/vo_val --out runs/vot_tiny_s5 --epochs 2 --batch-size 64 --lr 1e-4 --time-budget 88 --threads 2 --seed 5 --mirror turns --mirror-axis principal_point (both cores, 46.5 min; results/sitting_s5; the start is byte for byte the vot_tiny of the previous release)"
   # MEASURED
-  "what limited it: the mean of dx, dy (val FORWARD / LEFT / RIGHT 1.51 / 1.20 / 1.15 cm) stays short of the 1 cm target, FORWARD heading is at 0.41 deg (0.4), and RGB alone at 0.90x the prior's FORWARD translation (0.6x); the validation loss still fell in the last epoch. More data and steps, a larger frame size and a GPU are the levers"
+  "what limited it: the mean of dx, dy (val FORWARD / LEFT / RIGHT 1.41 / 1.14 / 1.09 cm) stays short of the 1 cm target (the heading, 0.33-0.38 deg, is under 0.4), and RGB alone is at 0.89x the prior's FORWARD translation (0.6x); the validation loss still fell in the last epoch, and each sitting of 200 000 new pairs bought about 5 %. More data and steps, a larger frame size and a GPU are the levers"
   # MEASURED
-  "bias: with RGB + depth, FORWARD's mean signed error is within 0.02 cm and 0.02 deg of zero on val, the turns' dx within 0.06 cm (dy +0.21 / +0.06 cm LEFT / RIGHT) since the sitting mirrored them about the principal point (the 'bias' column)"
+  "bias: with RGB + depth, FORWARD's mean signed error is within 0.02 cm and 0.01 deg of zero on val, the turns' dx within 0.06 cm (dy +0.18 / +0.06 cm LEFT / RIGHT) since the last two sittings mirrored them about the principal point (the 'bias' column)"
 )
-COMPARE_vot_tiny_noinv="the same model trained without modality invariance (always RGB + depth; vot_tiny_noinv: the same lineage, every sitting with --modality-probs rgb+depth:1, the last in results/sitting_s4pp_noinv)"
+COMPARE_vot_tiny_noinv="the same model trained without modality invariance (always RGB + depth; vot_tiny_noinv: the same lineage, every sitting with --modality-probs rgb+depth:1, the last two in results/sitting_s4pp_noinv and results/sitting_s5_noinv)"
 
 NOTES_vot_tiny_noact=(
   "lineage: the first release (vot_tiny's first recipe and steps, 102.3 min on one thread, with --set action_input=false prealign=false), the 2-epoch fine-tune on vo_train_s2 (27.5 min on one thread), then the sitting above"
@@ -105,7 +105,7 @@ NOTES_vot_tiny_noact=(
   "purpose: the paper's Table 1, the VOT without the action token; here the model never sees the action: no action token, one target mean and std for all actions, no pre-warp by the action's motion. Same data, recipe, modality invariance and steps as vot_tiny"
   "its 'prior' column is the mean of all increments (the model has no action); the action prior is in vot_tiny's card"
 )
-COMPARE_noact="vot_tiny (with the action; one sitting more than this model: results/sitting_s4pp) on the same pairs"
+COMPARE_noact="vot_tiny (with the action; two sittings more than this model: results/sitting_s4pp and results/sitting_s5) on the same pairs"
 
 NOTES_vot_tiny_depth=(
   "lineage: the first release (vot_tiny's first recipe and steps, 79.2 min on one thread, with --set modalities=depth --modality-probs depth:1.0), the 2-epoch fine-tune on vo_train_s2 (19.5 min on one thread), then the sitting above, in two parts (stopped by --time-budget 46 at step 8 849, then --resume)"
@@ -113,7 +113,7 @@ NOTES_vot_tiny_depth=(
   "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny_depth --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_depth_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns --modality-probs depth:1 (both cores; results/long_ft)"
   "purpose: the paper's Table 2, a VOT trained on depth alone against the invariant vot_tiny fed depth only; same data, recipe and steps as vot_tiny"
 )
-COMPARE_depth="vot_tiny (invariant; one sitting more than this model: results/sitting_s4pp) on the same pairs"
+COMPARE_depth="vot_tiny (invariant; two sittings more than this model: results/sitting_s4pp and results/sitting_s5) on the same pairs"
 
 NOTES_vot_tiny_rgb=(
   "lineage: the first release (vot_tiny's first recipe and steps, 81.3 min on one thread, with --set modalities=rgb --modality-probs rgb:1.0), the 2-epoch fine-tune on vo_train_s2 (19.6 min on one thread), then the sitting above"
@@ -121,7 +121,7 @@ NOTES_vot_tiny_rgb=(
   "command of the last sitting: python -m vo_model.train --init vo_model/weights/vot_tiny_rgb --data data/vo_train_s3 --val-data data/vo_val --out runs/vot_tiny_rgb_long --epochs 5 --batch-size 64 --lr 1e-4 --threads 2 --seed 3 --mirror turns --modality-probs rgb:1 (both cores; results/long_ft)"
   "purpose: the paper's Table 2, a VOT trained on rgb alone against the invariant vot_tiny fed rgb only; same data, recipe and steps as vot_tiny"
 )
-COMPARE_rgb="vot_tiny (invariant; one sitting more than this model: results/sitting_s4pp) on the same pairs"
+COMPARE_rgb="vot_tiny (invariant; two sittings more than this model: results/sitting_s4pp and results/sitting_s5) on the same pairs"
 
 # ---------------------------------------------------------------------------------------------
 # Rows of the experiment tables, in each table's order.
