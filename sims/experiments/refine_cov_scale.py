@@ -1,4 +1,4 @@
-"""Fit the loop's variance factor on the refinement's covariance: `LOOP_COV_SCALE`.
+"""Fit the loop's variance factor on the refinement's covariance: `LOOP_COV_SCALE` (per mode).
 
     python -m sims.experiments.refine_cov_scale --split train --episodes 40 --seed 1 --workers 2 \\
         --out results/refine_cov_scale/train.json
@@ -15,7 +15,8 @@ largest share; a tie goes to the mean NEES closest to 3. It goes to
 `sims.localization.refined.LOOP_COV_SCALE` (that constant's comment names the run); fit it on
 train-split episodes and check it on val (`python -m sims.experiments.consistency`). With
 `--drop rgb` the same localizer never gets RGB, so every alignment is depth alone: the figures
-then say which factor the depth-only mode would want (the loop has one factor for every mode).
+then say which factor the depth-only mode wants (`LOOP_COV_SCALE["depth"]`; the factor given
+here goes on every mode).
 
 Prints one line per factor (success, NEES mean / median, band inside / above / below, within
 2 sigma x / y / yaw) and the choice; writes OUT (JSON).

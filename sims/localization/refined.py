@@ -54,9 +54,13 @@ LOOP_COV_FLOORS: dict[str, tuple[float, float, float]] = {
 # against 3 % at 1.0, by `python -m sims.experiments.refine_cov_scale` (results/refine_cov_scale/).
 # Checked on 30 val episodes: 87 % in the band, NEES 2.37; 30 test episodes (seed 1): 83 %, 2.52.
 # LOOP_COV_FLOORS (opt-in) were fitted before it, at a factor of 1. "depth" (RGB dropped: every
-# alignment is depth alone) is fitted the same way with `--drop rgb`; "rgb" (photometric, opt-in:
-# `refines_pair`) keeps the RGB-D factor, unfitted.
-LOOP_COV_SCALE: dict[str, float] = {"rgbd": 0.3, "depth": 0.3, "rgb": 0.3}
+# alignment is depth alone; at 0.3 the averaged NEES was above its band on 15 % of val steps) is
+# fitted the same way with `--drop rgb` on the same 40 train episodes, with the release of
+# results/sitting_s5: 95 % in the band at 0.5, against 72 / 70 / 69 % at 0.3 / 0.4 / 0.6
+# (results/refine_cov_scale/train_drop_rgb.json; the share is not smooth in the factor: the
+# covariance changes the episodes). "rgb" (photometric, opt-in: `refines_pair`) keeps the RGB-D
+# factor, unfitted.
+LOOP_COV_SCALE: dict[str, float] = {"rgbd": 0.3, "depth": 0.5, "rgb": 0.3}
 
 
 # The same fit split by `depth_at_floor`: per depth-using mode, (floors of the results whose depth
