@@ -74,14 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "RefineFloors): global adds the loop's floors to every step, depth_fit larger ones "
                          "where the depth residual reached its floor (the kind of alignment that is often "
                          "far off), none keeps the pair-level covariance (times the loop's factor, "
-                         "sims.localization.refined.LOOP_COV_SCALE, per alignment mode). Default auto, which is none. With the "
-                         "accelerometer, 30 val episodes without floors: averaged NEES in its band on 87 %% of "
-                         "steps in the background with the wheels' travel (the default; 73 %% without the "
-                         "travel) and 78 %% inline; inline with the floors 84 %% (16 %% below the band: "
-                         "conservative), with the depth-fit floors 97 %%; S 1.00 on 100 val episodes inline "
-                         "with or without the depth-fit floors. Without the accelerometer the inline "
-                         "refinement is overconfident (20 %% in the band), the floors 89 %%, the depth-fit "
-                         "floors 85 %% at S 0.99 -> 0.96 (results/consistency, results/loop_refine)")
+                         "sims.localization.refined.LOOP_COV_SCALE, per alignment mode). Default auto, which "
+                         "is none. With the accelerometer, 30 val episodes without floors: averaged NEES in "
+                         "its band on 86 %% of steps in the background with the wheels' travel (the default; "
+                         "88 %% without the travel) and 80 %% inline; inline with the floors 97 %%, with the "
+                         "depth-fit floors 94 %%. Without the accelerometer the inline refinement is "
+                         "overconfident (57 %% in the band, 43 %% above it), the floors 97 %%, the depth-fit "
+                         "floors 71 %% (results/consistency)")
     ap.add_argument("--refine-rgb-only", action="store_true",
                     help="fused: also align frame pairs without depth (depth dropped or failed) "
                          "photometrically on a floor-plane prior; by default the RGB-only VOT is fused "
@@ -104,8 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "the translation the wheels measured, which passes a correction the VOT's start is "
                     "too far from and picks among a striped wall's sideways aliases (the default with "
                     "the refinement: test pairs FORWARD 0.21 cm against 0.26, mean of dx, dy; in the "
-                    "background, 30 val episodes, averaged NEES in its band on 87 %% of steps against "
-                    "73 %%, 2 sigma 0.96 / 1.00 / 0.97; S 1.00 against 0.99 on 100 val episodes, 1.00 "
+                    "background, 30 val episodes, averaged NEES in its band on 86 %% of steps against "
+                    "88 %%, 2 sigma 0.91 / 0.95 / 0.96 against 0.91 / 0.95 / 0.96 (the previous release: "
+                    "87 against 73 %%); S 1.00 against 0.99 on 100 val episodes, 1.00 "
                     "either way with RGB dropped; results/refine, results/consistency, "
                     "results/loop_refine)",
             off_help="fused: align without the wheels' travel (the experiment table's rows without +travel)")
