@@ -37,17 +37,19 @@ def consistency_cells(r: dict, sep: str = " | ") -> str:
                      f"{x:.2f} / {y:.2f} / {yaw:.2f}"])
 
 
-def print_rows(rows: Iterable[tuple[str, str, str, str]], rev: str, before_header: str,
+def print_rows(rows: Iterable[tuple[str, ...]], rev: str, before_header: str,
                current: tuple[str, str] | None = None) -> None:
-    """One line per (label, table folder, row, before folder) whose row ran again (complete, not
+    """One line per (label, table folder, row[, before folder]) whose row ran again (complete, not
     stale) in results/FOLDER/table.json: its figures, then S / SPL / goal error of the row in
-    results/BEFORE_FOLDER/table.json at `rev` ("—" where that record lacks the row). `current`:
+    results/BEFORE_FOLDER/table.json (default: FOLDER itself) at `rev` ("—" where that record
+    lacks the row). `current`:
     (episode-code fingerprint, digest of the invariant VOT) of the release, or None; with it a
     table last written at other code or with another VOT is skipped (a table learns that a new
     checkpoint made its rows stale only when it is written again)."""
     print(f"| split | row | S | SPL | SoftSPL | d_g m | ATE m | goal err m | {before_header}: S / SPL / goal err |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")
-    for label, folder, row, before in rows:
+    for label, folder, row, *rest in rows:
+        before = rest[0] if rest else folder
         now = json.loads((ROOT / "results" / folder / "table.json").read_text())
         r = rows_of(now).get(row)
         if r is None or row in now.get("stale", {}) or not r.get("complete", False):

@@ -12,10 +12,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from release_tables import ROOT, print_consistency, print_rows  # noqa: E402
+from release_tables import print_consistency, print_rows  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-# (label, table folder, row)
+# (label, table folder, row): each against its own table at REV
 ROWS = [
     ("val 100", "loop_refine", "fused+refine+accel+bg+travel (inv)"),
     ("val 100", "loop_refine", "fused+refine+accel+bg+travel (inv) - rgb"),
@@ -27,7 +27,6 @@ ROWS = [
     ("test 50", "test_split", "fused+refine+accel+bg+travel (inv) - rgb"),
     ("test 50", "test_split", "fused+refine+accel+compass (inv) - depth"),
 ]
-ROWS = [(label, folder, row, folder) for label, folder, row in ROWS]  # each against its own table
 # (label, this run's consistency folder, the before-record: a file at REV, or None)
 CONSISTENCY = [
     ("val 30", HERE / "consistency_val",

@@ -59,8 +59,7 @@ def main() -> int:
     args = ap.parse_args()
     print_consistency(CONSISTENCY, args.before, "before")
     print()
-    print_rows([(label, folder, row, folder) for label, folder, row in ROWS], args.before, "before the release",
-               current=release_provenance())
+    print_rows(ROWS, args.before, "before the release", current=release_provenance())
     return 0
 
 
