@@ -28,14 +28,11 @@ COLUMNS = ["episode", "step", "action", "collided", "collided_before", "vo_ex", 
            "ex", "ey", "eyaw", "sx", "sy", "syaw", "nees"]
 
 
-def _wrap(a: float) -> float:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def trace_episode(job: tuple[int, int, bool]) -> list[list[float]]:
     """One episode's rows (COLUMNS; m, rad, rad/s)."""
     episode_id, n, accel = job
     from fusion import se2
+    from fusion.se2 import wrap_angle
     from sims.experiments.runner import _process_env
     from sims.localization import LocalizationMode, LocalizerSpec, build_localizer
     from sims.localization.refined import integrated_gyro_yaw
@@ -64,15 +61,15 @@ def trace_episode(job: tuple[int, int, bool]) -> list[list[float]]:
         d = se2.between(prev, true)
         vo, vo_cov = loc.vo_prediction()
         ev = np.asarray(vo, dtype=float) - d
-        ev[2] = _wrap(ev[2])
+        ev[2] = wrap_angle(ev[2])
         e = np.asarray(loc.pose(), dtype=float) - se2.compose(se2.inverse(start), true)
-        e[2] = _wrap(e[2])
+        e[2] = wrap_angle(e[2])
         cov = np.asarray(loc.covariance(), dtype=float)
         bias = loc._est.state().gyro_bias
         true_bias = env._imu.gyro_bias
         rows.append([episode_id, k, int(action), int(step.collided), int(collided), *ev,
-                     *np.sqrt(np.diag(vo_cov)), _wrap(integrated_gyro_yaw(step, true_bias) - d[2]),
-                     _wrap(integrated_gyro_yaw(step, bias) - d[2]), true_bias, bias, *e,
+                     *np.sqrt(np.diag(vo_cov)), wrap_angle(integrated_gyro_yaw(step, true_bias) - d[2]),
+                     wrap_angle(integrated_gyro_yaw(step, bias) - d[2]), true_bias, bias, *e,
                      *np.sqrt(np.diag(cov)), float(e @ np.linalg.solve(cov, e))])
         prev, collided, obs = true, step.collided, step.obs
     return rows

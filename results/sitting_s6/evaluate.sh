@@ -9,17 +9,17 @@ cd "$(dirname "$0")/../.."
 OUT=results/sitting_s6
 python -m sims.collect --split val --samples 4000 --size 80x40 --workers 2 --compression lzf --out data/vo_val
 python -m sims.collect --split test --samples 4000 --size 80x40 --workers 2 --compression lzf --out data/vo_test
-for model in "${@:-inv noinv}"; do
-  for m in $model; do
-    case $m in
-      inv) name=vot_tiny_s6; subsets=(rgb,depth depth rgb none) ;;
-      noinv) name=vot_tiny_noinv_s6; subsets=(rgb,depth depth rgb) ;;
-      *) echo "MODEL must be inv or noinv, got '$m'" >&2; exit 2 ;;
-    esac
-    for split in val test; do
-      python -m vo_model.evaluate --checkpoint $OUT/$name --data data/vo_$split --modalities "${subsets[@]}" \
-          --threads 2 --tta none --json $OUT/eval_${name}_${split}.json > $OUT/eval_${name}_${split}.txt
-    done
+models=("$@")
+[ ${#models[@]} -gt 0 ] || models=(inv noinv)
+for m in "${models[@]}"; do
+  case $m in
+    inv) name=vot_tiny_s6; subsets=(rgb,depth depth rgb none) ;;
+    noinv) name=vot_tiny_noinv_s6; subsets=(rgb,depth depth rgb) ;;
+    *) echo "MODEL must be inv or noinv, got '$m'" >&2; exit 2 ;;
+  esac
+  for split in val test; do
+    python -m vo_model.evaluate --checkpoint $OUT/$name --data data/vo_$split --modalities "${subsets[@]}" \
+        --threads 2 --tta none --json $OUT/eval_${name}_${split}.json > $OUT/eval_${name}_${split}.txt
   done
 done
 if [ -f $OUT/eval_vot_tiny_s6_val.json ]; then
